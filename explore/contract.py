@@ -1,0 +1,41 @@
+"""The key contract: cell values and tensordict keys that other TorchRL projects rely on.
+
+Cell values (``uint8``), shared by world maps and beliefs:
+
+* ``UNKNOWN = 0`` -- not yet observed (beliefs only);
+* ``FREE = 1`` -- free space;
+* ``OCCUPIED = 2`` -- wall or outside the map.
+
+World maps use ``FREE`` and ``OCCUPIED`` only, so a belief is always ``world * known``.
+
+Keys written by :class:`explore.envs.GridExplorerEnv` and read by the transforms:
+
+* ``belief``: ``[*B, H, W]`` uint8 occupancy belief (values above);
+* ``pose``: ``[*B, 3]`` float32 ``(row, col, heading)``; row and column in cells (cell centres at
+  integer + 0.5, row 0 at the top of the map), heading in radians, counter-clockwise from the
+  +column axis as the map is drawn with row 0 at the top (0 faces east, pi/2 faces north, i.e.
+  towards row 0). The forward unit vector is ``(d_row, d_col) = (-sin(heading), cos(heading))``;
+* ``local_map``: ``[*B, 1, 64, 64]`` uint8 egocentric crop of the belief, robot at cell (32, 32),
+  facing up (towards crop row 0);
+* ``coverage``: ``[*B, 1]`` float32 known free cells / free cells of the start's free component;
+* ``collided``: ``[*B, 1]`` bool, the last forward move was blocked.
+"""
+
+from typing import Final
+
+UNKNOWN: Final = 0
+FREE: Final = 1
+OCCUPIED: Final = 2
+
+BELIEF_KEY: Final = "belief"
+POSE_KEY: Final = "pose"
+LOCAL_MAP_KEY: Final = "local_map"
+COVERAGE_KEY: Final = "coverage"
+COLLIDED_KEY: Final = "collided"
+MAP_INDEX_KEY: Final = "map_index"
+START_SEED_KEY: Final = "start_seed"
+
+FORWARD: Final = 0
+TURN_LEFT: Final = 1
+TURN_RIGHT: Final = 2
+NUM_ACTIONS: Final = 3
