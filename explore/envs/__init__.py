@@ -1,0 +1,5 @@
+"""TorchRL environments."""
+
+from explore.envs.grid_explorer import GridExplorerEnv
+
+__all__ = ["GridExplorerEnv"]

@@ -1,0 +1,246 @@
+"""``GridExplorerEnv``: a batched TorchRL environment of robots exploring 2D floor plans.
+
+The env is a thin stateful shell over the pure kernels of :mod:`explore.sim`: it owns the padded
+world and belief grids of its ``B`` robots, their poses and counters, and the specs; a step is a
+fixed sequence of batched kernel calls with no Python loop over the batch.
+"""
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from explore.contract import (
+    BELIEF_KEY,
+    COLLIDED_KEY,
+    COVERAGE_KEY,
+    LOCAL_MAP_KEY,
+    MAP_INDEX_KEY,
+    NUM_ACTIONS,
+    OCCUPIED,
+    POSE_KEY,
+    START_SEED_KEY,
+    UNKNOWN,
+)
+from explore.maps.mapset import MapSet
+from explore.sim.belief import scan
+from explore.sim.egocentric import crop_offsets, egocentric_crop
+from explore.sim.geometry import disc_offsets
+from explore.sim.grid import cell_of, flat_offsets, locate_windows
+from explore.sim.motion import move
+from explore.sim.params import SimParams
+from explore.sim.raycast import laser_tables
+from explore.sim.spawn import draw_starts
+
+
+class GridExplorerEnv(EnvBase):
+    """Robots mapping unknown floor plans with a 2D laser; one map per batch row.
+
+    Args:
+        maps: the :class:`~explore.maps.MapSet` episodes draw their maps from; its cell size and
+            robot radius must match ``params``.
+        batch_size: number of robots ``B`` (an int or a one-element sequence).
+        params: simulator parameters (default: the ``houseexpo`` preset).
+        device: where state and kernels live.
+        seed: seed of the env's generator (maps and starts drawn at reset).
+
+    Observations (see :mod:`explore.contract`): ``belief [B, H, W]`` uint8 over the map canvas,
+    ``pose [B, 3]``, ``local_map [B, 1, C, C]``, ``coverage [B, 1]``, ``collided [B, 1]``, and
+    ``map_index [B, 1]`` (which map of ``maps`` each row explores). Reward: newly known area in
+    m^2. ``terminated`` when coverage reaches ``params.coverage_threshold``; the env never
+    truncates (add ``StepCounter`` for a step budget).
+
+    Reset: rows flagged by ``"_reset"`` (all rows if absent) start a new episode on a fresh map
+    drawn from ``maps``. A reset tensordict may carry ``map_index [B, 1]`` and ``start_seed
+    [B, 1]`` to choose the map and the start; the start pose is a pure function of (map index,
+    start seed), so an evaluation can replay the same starts.
+    """
+
+    def __init__(
+        self,
+        maps: MapSet,
+        batch_size: int | Sequence[int] = 1,
+        params: SimParams | None = None,
+        device: torch.device | str = "cpu",
+        seed: int | None = None,
+    ) -> None:
+        params = params or SimParams()
+        if abs(maps.cell_size_m - params.cell_size_m) > 1e-9:
+            raise ValueError(
+                f"map cell size {maps.cell_size_m} m does not match SimParams.cells_per_m="
+                f"{params.cells_per_m} (cell size {params.cell_size_m} m)"
+            )
+        if abs(maps.robot_radius_m - params.robot_radius_m) > 1e-9:
+            raise ValueError(
+                f"maps were prepared for robot radius {maps.robot_radius_m} m, "
+                f"SimParams.robot_radius_m={params.robot_radius_m}"
+            )
+        if isinstance(batch_size, int):
+            batch_size = (batch_size,)
+        if len(batch_size) != 1 or batch_size[0] < 1:
+            raise ValueError(f"batch_size must be one positive int, got {tuple(batch_size)}")
+        super().__init__(batch_size=torch.Size(batch_size), device=device)
+        self.params = params
+        self.maps = maps.to(self.device)
+        num = batch_size[0]
+        height, width = maps.occupancy.shape[1:]
+        margin = params.margin_cells
+        self.margin = margin
+        self.grid_shape = (height + 2 * margin, -(-(width + 2 * margin) // 8) * 8)
+        dev = self.device
+        self._world = torch.full((num, *self.grid_shape), OCCUPIED, dtype=torch.uint8, device=dev)
+        self._belief = torch.zeros_like(self._world)
+        self._position = torch.zeros(num, 2, device=dev)
+        self._heading = torch.zeros(num, dtype=torch.int64, device=dev)
+        self._map_index = torch.zeros(num, dtype=torch.int64, device=dev)
+        self._known_free = torch.zeros(num, dtype=torch.int64, device=dev)
+        self._component_free = torch.ones(num, dtype=torch.int64, device=dev)
+        self._collided = torch.zeros(num, dtype=torch.bool, device=dev)
+        self._laser = laser_tables(params, dev)
+        radius = params.window_radius_cells
+        window_width = locate_windows(torch.zeros(1, 2, dtype=torch.int64), (1, 8), radius).width
+        self._laser_cells = flat_offsets(self._laser.cell_offsets, window_width)
+        self._crop = flat_offsets(crop_offsets(params, dev), window_width).flatten(1)
+        disc = torch.as_tensor(disc_offsets(params.robot_radius_cells), device=dev)
+        self._disc = flat_offsets(disc, self.grid_shape[1])
+        self._generator = torch.Generator()
+        self._make_specs(num, height, width)
+        self.set_seed(torch.seed() % 2**31 if seed is None else seed)
+
+    def _make_specs(self, num: int, height: int, width: int) -> None:
+        crop = self.params.crop_cells
+        uint8 = torch.uint8
+        self.observation_spec = Composite(
+            {
+                BELIEF_KEY: Bounded(0, 2, (num, height, width), dtype=uint8, device=self.device),
+                LOCAL_MAP_KEY: Bounded(0, 2, (num, 1, crop, crop), dtype=uint8, device=self.device),
+                POSE_KEY: Unbounded((num, 3), dtype=torch.float32, device=self.device),
+                COVERAGE_KEY: Bounded(0.0, 1.0, (num, 1), dtype=torch.float32, device=self.device),
+                COLLIDED_KEY: Categorical(2, (num, 1), dtype=torch.bool, device=self.device),
+                MAP_INDEX_KEY: Bounded(
+                    0, len(self.maps) - 1, (num, 1), dtype=torch.int64, device=self.device
+                ),
+            },
+            shape=(num,),
+            device=self.device,
+        )
+        self.action_spec = Categorical(NUM_ACTIONS, (num,), dtype=torch.int64, device=self.device)
+        self.reward_spec = Unbounded((num, 1), dtype=torch.float32, device=self.device)
+        flag = Categorical(2, (num, 1), dtype=torch.bool, device=self.device)
+        self.done_spec = Composite(
+            done=flag, terminated=flag.clone(), truncated=flag.clone(), shape=(num,)
+        )
+
+    def _set_seed(self, seed: int | None) -> None:
+        self._generator.manual_seed(int(seed) if seed is not None else torch.seed() % 2**31)
+
+    # ------------------------------------------------------------------ reset
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        num = self.batch_size[0]
+        rows = torch.arange(num, device=self.device)
+        if tensordict is not None and "_reset" in tensordict.keys():
+            rows = rows[tensordict.get("_reset").reshape(num)]
+        map_index = self._reset_value(tensordict, MAP_INDEX_KEY, rows, len(self.maps))
+        start_seed = self._reset_value(tensordict, START_SEED_KEY, rows, 2**31 - 1)
+        if map_index.numel() and (map_index.min() < 0 or map_index.max() >= len(self.maps)):
+            raise IndexError(f"{MAP_INDEX_KEY} must be in [0, {len(self.maps)}), got {map_index}")
+        self._start_episodes(rows, map_index, start_seed)
+        _, crop = self._sense()
+        return self._observation(crop, reward=None)
+
+    def _reset_value(
+        self, tensordict: TensorDictBase | None, key: str, rows: torch.Tensor, high: int
+    ) -> torch.Tensor:
+        if tensordict is not None and key in tensordict.keys():
+            return tensordict.get(key).reshape(-1).to(self.device, torch.int64)[rows]
+        draw = torch.randint(high, (rows.numel(),), generator=self._generator)
+        return draw.to(self.device)
+
+    def _start_episodes(
+        self, rows: torch.Tensor, map_index: torch.Tensor, start_seed: torch.Tensor
+    ) -> None:
+        maps, margin = self.maps, self.margin
+        height, width = maps.occupancy.shape[1:]
+        self._world[rows] = OCCUPIED
+        self._world[rows, margin : margin + height, margin : margin + width] = maps.occupancy[
+            map_index
+        ]
+        self._belief[rows] = UNKNOWN
+        start, heading = draw_starts(
+            map_index, start_seed, maps.spawn_cells, maps.spawn_offsets, self.params.num_headings
+        )
+        cell = torch.stack([start // width, start % width], dim=-1) + margin
+        self._position[rows] = cell.to(torch.float32) + 0.5
+        self._heading[rows] = heading
+        self._map_index[rows] = map_index
+        self._component_free[rows] = maps.component_free_cells[map_index]
+        self._known_free[rows] = 0
+        self._collided[rows] = False
+
+    def _sense(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Scan with every robot's laser, update the beliefs and cut the egocentric crops.
+
+        Robots whose surroundings are already known gain nothing, so a reset may sense for all.
+
+        Returns:
+            newly known cells ``[B]`` int64 and the crops ``[B, 1, C, C]`` uint8.
+        """
+        windows = locate_windows(
+            cell_of(self._position), self.grid_shape, self.params.window_radius_cells
+        )
+        world, belief = windows.cut(self._world), windows.cut(self._belief)
+        newly_known, newly_free, _ = scan(
+            world.view(-1),
+            belief.view(-1),
+            windows.base,
+            self._heading,
+            self._laser,
+            self._laser_cells,
+        )
+        windows.paste(self._belief, belief)
+        self._known_free += newly_free
+        crop = egocentric_crop(belief.view(-1), windows.base, self._heading, self._crop)
+        return newly_known, crop
+
+    # ------------------------------------------------------------------- step
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get("action").reshape(-1).to(torch.int64)
+        self._position, self._heading, self._collided = move(
+            self._world.view(-1),
+            self._position,
+            self._heading,
+            action,
+            self._disc,
+            self.grid_shape,
+            self.params,
+        )
+        newly_known, crop = self._sense()
+        reward = newly_known.to(torch.float32) * self.params.cell_area_m2
+        return self._observation(crop, reward)
+
+    def _coverage(self) -> torch.Tensor:
+        return self._known_free.to(torch.float32) / self._component_free.to(torch.float32)
+
+    def _observation(self, crop: torch.Tensor, reward: torch.Tensor | None) -> TensorDictBase:
+        num = self.batch_size[0]
+        margin = self.margin
+        height, width = self.maps.occupancy.shape[1:]
+        coverage = self._coverage()
+        terminated = (coverage >= self.params.coverage_threshold)[:, None]
+        heading_rad = self._heading.to(torch.float32) * self.params.turn_rad
+        out = {
+            BELIEF_KEY: self._belief[:, margin : margin + height, margin : margin + width].clone(),
+            LOCAL_MAP_KEY: crop,
+            POSE_KEY: torch.cat([self._position - margin, heading_rad[:, None]], dim=-1),
+            COVERAGE_KEY: coverage[:, None],
+            COLLIDED_KEY: self._collided[:, None].clone(),
+            MAP_INDEX_KEY: self._map_index[:, None].clone(),
+            "terminated": terminated,
+            "truncated": torch.zeros_like(terminated),
+            "done": terminated.clone(),
+        }
+        if reward is not None:
+            out["reward"] = reward[:, None]
+        return TensorDict(out, batch_size=(num,), device=self.device)
