@@ -7,6 +7,7 @@ fixed sequence of batched kernel calls with no Python loop over the batch.
 
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
@@ -24,7 +25,7 @@ from explore.contract import (
     START_SEED_KEY,
     UNKNOWN,
 )
-from explore.maps.mapset import MapSet
+from explore.maps import MapSet
 from explore.sim.belief import scan
 from explore.sim.egocentric import crop_offsets, egocentric_crop
 from explore.sim.geometry import disc_offsets
@@ -32,6 +33,7 @@ from explore.sim.grid import cell_of, flat_offsets, locate_windows
 from explore.sim.motion import move
 from explore.sim.params import SimParams
 from explore.sim.raycast import laser_tables
+from explore.sim.render import render_frame
 from explore.sim.spawn import draw_starts
 
 
@@ -191,7 +193,7 @@ class GridExplorerEnv(EnvBase):
             cell_of(self._position), self.grid_shape, self.params.window_radius_cells
         )
         world, belief = windows.cut(self._world), windows.cut(self._belief)
-        newly_known, newly_free, _ = scan(
+        newly_known, newly_free, seen = scan(
             world.view(-1),
             belief.view(-1),
             windows.base,
@@ -201,6 +203,7 @@ class GridExplorerEnv(EnvBase):
         )
         windows.paste(self._belief, belief)
         self._known_free += newly_free
+        self._last_scan = (windows, seen)
         crop = egocentric_crop(belief.view(-1), windows.base, self._heading, self._crop)
         return newly_known, crop
 
@@ -244,3 +247,43 @@ class GridExplorerEnv(EnvBase):
         if reward is not None:
             out["reward"] = reward[:, None]
         return TensorDict(out, batch_size=(num,), device=self.device)
+
+    # ----------------------------------------------------------------- render
+    def world(self) -> torch.Tensor:
+        """``[B, H, W]`` uint8 true maps of the current episodes (over the map canvas)."""
+        margin = self.margin
+        height, width = self.maps.occupancy.shape[1:]
+        return self._world[:, margin : margin + height, margin : margin + width]
+
+    def last_scan(self) -> torch.Tensor:
+        """``[B, H, W]`` bool: the cells the latest laser scan revealed (or re-observed)."""
+        windows, seen = self._last_scan
+        hits = torch.zeros(windows.shape, dtype=torch.bool, device=self.device).view(-1)
+        hits[self._laser_cells[:, None] + windows.base[None, :]] = seen
+        grid = torch.zeros_like(self._world, dtype=torch.bool)
+        windows.paste(grid.view(torch.uint8), hits.view(windows.shape).to(torch.uint8))
+        margin = self.margin
+        height, width = self.maps.occupancy.shape[1:]
+        return grid[:, margin : margin + height, margin : margin + width]
+
+    def render(self, row: int = 0, frontier: torch.Tensor | None = None) -> np.ndarray:
+        """``[h, w, 3]`` uint8 RGB picture of batch row ``row`` (its map's true size): world,
+        belief, robot and the latest laser scan.
+
+        Args:
+            frontier: optional ``[H, W]`` bool frontier cells to draw.
+        """
+        margin = self.margin
+        height, width = (int(x) for x in self.maps.sizes[self._map_index[row]])
+        window = (slice(margin, margin + height), slice(margin, margin + width))
+        pose = torch.cat(
+            [self._position[row] - margin, self._heading[row : row + 1] * self.params.turn_rad]
+        )
+        return render_frame(
+            self._world[row][window],
+            self._belief[row][window],
+            pose,
+            laser=self.last_scan()[row][:height, :width],
+            frontier=None if frontier is None else frontier[:height, :width],
+            robot_radius_cells=self.params.robot_radius_cells,
+        )
