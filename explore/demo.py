@@ -1,0 +1,50 @@
+"""``python -m explore.demo``: random exploration on built-in procedural maps, saved as a GIF.
+
+A first look at the simulator with no download: ``B`` robots take uniform random actions for
+one 200-step episode on procedural floor plans; the script prints mean coverage and writes a GIF
+of robot 0 (world in grey, known free space white, walls black, laser yellow, robot red).
+"""
+
+import argparse
+from pathlib import Path
+
+import torch
+from PIL import Image
+from tqdm import tqdm
+
+from explore.envs import GridExplorerEnv
+from explore.maps import procedural_mapset
+
+
+def main(argv: list[str] | None = None) -> float:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--robots", type=int, default=16)
+    parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--gif", type=Path, default=Path("outputs/demo.gif"))
+    args = parser.parse_args(argv)
+    torch.set_num_threads(2)
+    maps = procedural_mapset(args.robots, seed=args.seed)
+    env = GridExplorerEnv(maps, batch_size=args.robots, seed=args.seed)
+    generator = torch.Generator().manual_seed(args.seed)
+    td = env.reset()
+    frames = [env.render(0)]
+    for _ in tqdm(range(args.steps), desc="random exploration"):
+        td["action"] = torch.randint(3, (args.robots,), generator=generator)
+        td = env.step(td)["next"]
+        frames.append(env.render(0))
+    coverage = td["coverage"].mean().item()
+    print(f"mean coverage after {args.steps} random steps on {args.robots} maps: {coverage:.3f}")
+    args.gif.parent.mkdir(parents=True, exist_ok=True)
+    scale = max(1, 400 // max(frames[0].shape[:2]))
+    images = [
+        Image.fromarray(f).resize((f.shape[1] * scale, f.shape[0] * scale), Image.NEAREST)
+        for f in frames
+    ]
+    images[0].save(args.gif, save_all=True, append_images=images[1:], duration=60, loop=0)
+    print(f"wrote {args.gif}")
+    return coverage
+
+
+if __name__ == "__main__":
+    main()
