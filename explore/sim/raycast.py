@@ -185,10 +185,8 @@ def visible_cells(
     """
     batch = free.shape[1]
     lanes = -(-batch // 8) * 8  # rows of 0/1 bytes, read as int64 words of 8 robots each
-    free_u8 = torch.zeros(free.shape[0], lanes, dtype=torch.uint8, device=free.device)
-    free_u8[:, :batch] = free
-    in_view = torch.zeros(tables.num_sectors, lanes, dtype=torch.uint8, device=free.device)
-    in_view[:, :batch] = sectors_in_view(heading_idx, tables)
+    free_u8 = _pad_lanes(free, lanes)
+    in_view = _pad_lanes(sectors_in_view(heading_idx, tables), lanes)
     node_free = free_u8.view(torch.int64).index_select(0, tables.node_cell)
     visible = torch.empty_like(node_free)
     starts = tables.level_starts
@@ -200,3 +198,12 @@ def visible_cells(
     hits = torch.zeros_like(free_u8).view(torch.int64)
     hits.index_add_(0, tables.node_cell, visible)
     return hits.view(torch.uint8)[:, :batch] > 0
+
+
+def _pad_lanes(mask: torch.Tensor, lanes: int) -> torch.Tensor:
+    """``[R, B]`` bool -> ``[R, lanes]`` contiguous uint8 of 0/1, zero-padded (a view if it can)."""
+    if mask.shape[1] == lanes and mask.is_contiguous():
+        return mask.view(torch.uint8)
+    padded = torch.zeros(mask.shape[0], lanes, dtype=torch.uint8, device=mask.device)
+    padded[:, : mask.shape[1]] = mask
+    return padded
