@@ -51,8 +51,8 @@ class GridExplorerEnv(EnvBase):
     Observations (see :mod:`explore.contract`): ``belief [B, H, W]`` uint8 over the map canvas,
     ``pose [B, 3]``, ``local_map [B, 1, C, C]``, ``coverage [B, 1]``, ``collided [B, 1]``, and
     ``map_index [B, 1]`` (which map of ``maps`` each row explores). Reward: newly known area in
-    m^2. ``terminated`` when coverage reaches ``params.coverage_threshold``; the env never
-    truncates (add ``StepCounter`` for a step budget).
+    m^2. ``terminated`` when coverage reaches ``params.coverage_threshold`` (never if it is
+    None); the env never truncates (add ``StepCounter`` for a step budget).
 
     Reset: rows flagged by ``"_reset"`` (all rows if absent) start a new episode on a fresh map
     drawn from ``maps``. A reset tensordict may carry ``map_index [B, 1]`` and ``start_seed
@@ -231,7 +231,8 @@ class GridExplorerEnv(EnvBase):
         margin = self.margin
         height, width = self.maps.occupancy.shape[1:]
         coverage = self._coverage()
-        terminated = (coverage >= self.params.coverage_threshold)[:, None]
+        threshold = self.params.coverage_threshold
+        terminated = (coverage >= (threshold if threshold is not None else torch.inf))[:, None]
         heading_rad = self._heading.to(torch.float32) * self.params.turn_rad
         out = {
             BELIEF_KEY: self._belief[:, margin : margin + height, margin : margin + width].clone(),

@@ -16,6 +16,9 @@ class SimParams:
     ``360 / turn_deg`` must be a whole number. The laser is cast in sectors of ``turn_deg``
     degrees, so ``fov_deg`` must be a whole number of turns and every sector must hold a whole
     number of beams.
+
+    ``coverage_threshold``: an episode terminates when coverage reaches it; ``None`` never
+    terminates (evaluations that run every episode for the full budget).
     """
 
     cells_per_m: float = 16.0
@@ -27,7 +30,7 @@ class SimParams:
     num_beams: int = 180
     crop_m: float = 4.0
     crop_cells: int = 64
-    coverage_threshold: float = 0.95
+    coverage_threshold: float | None = 0.95
 
     def __post_init__(self) -> None:
         positive = ("cells_per_m", "robot_radius_m", "forward_m", "turn_deg", "laser_range_m")
@@ -48,7 +51,7 @@ class SimParams:
             )
         if self.crop_cells < 2 or self.crop_cells % 2:
             raise ValueError(f"SimParams.crop_cells must be even and >= 2, got {self.crop_cells}")
-        if not 0 < self.coverage_threshold <= 1:
+        if self.coverage_threshold is not None and not 0 < self.coverage_threshold <= 1:
             raise ValueError(
                 f"SimParams.coverage_threshold must be in (0, 1], got {self.coverage_threshold}"
             )

@@ -1,0 +1,3 @@
+# torchrl.record.loggers.get_logger: csv | tensorboard | wandb
+backend: csv
+experiment_name: dqn

@@ -1,0 +1,2 @@
+backend: tensorboard
+experiment_name: dqn

@@ -1,0 +1,3 @@
+backend: wandb
+experiment_name: dqn
+project: explore

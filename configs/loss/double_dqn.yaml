@@ -1,0 +1,7 @@
+# DQNLoss(double_dqn=True, delay_value=True)
+gamma: 0.99
+loss_function: l2
+target_update: hard         # hard | soft
+hard_update_interval: 1000  # gradient steps between target copies (hard)
+soft_update_tau: 0.005      # soft
+max_grad_norm: 10.0

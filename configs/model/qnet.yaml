@@ -1,0 +1,4 @@
+# explore/agents/qnet.py: conv trunk over the uint8 observation, optional dueling head.
+channels: [16, 32, 32]
+hidden: 256
+dueling: false

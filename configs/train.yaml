@@ -1,0 +1,31 @@
+# python train.py [group=option] [key=value ...]   (Hydra, version_base 1.3)
+# Defaults: Double DQN with proportional prioritized replay on procedural maps, CPU, ~30 min.
+defaults:
+  - env: procedural
+  - model: qnet
+  - collector: sync
+  - buffer: prioritized
+  - loss: double_dqn
+  - optim: adam
+  - logger: csv
+  - _self_
+
+seed: 0
+threads: 2                  # torch.set_num_threads
+total_frames: 400_000       # env steps collected (all robots)
+init_random_frames: 10_000  # uniform random actions before learning starts
+updates_per_batch: 4        # gradient steps per collected batch (replay ratio)
+exploration:
+  eps_init: 1.0
+  eps_end: 0.05
+  annealing_frames: 200_000
+eval:
+  interval_frames: 50_000   # greedy evaluation on held-out maps every this many frames
+  num_envs: 32
+checkpoint:
+  dir: checkpoints
+  interval_frames: 50_000
+resume: null                # path of a checkpoint to continue from
+hydra:
+  run:
+    dir: outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}

@@ -1,0 +1,120 @@
+"""Factories for Double DQN with proportional prioritized replay, all from TorchRL.
+
+One ``make_*`` per component, each reading its own config group (``configs/<group>/``):
+the Q-actor and its epsilon-greedy explorer (``model``), the loss and target updater (``loss``),
+the prioritized replay buffer (``buffer``), the collector (``collector``), the optimiser
+(``optim``). The seed's Algorithm 1 is the loop in ``train.py``.
+"""
+
+from collections.abc import Callable
+
+import torch
+from omegaconf import DictConfig
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torchrl.collectors import Collector, MultiSyncCollector
+from torchrl.data import LazyTensorStorage, TensorDictPrioritizedReplayBuffer
+from torchrl.envs import EnvBase
+from torchrl.modules import EGreedyModule, QValueActor
+from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
+
+from explore.agents.qnet import QNetwork
+from explore.agents.replay import CompactTransitions
+
+OBSERVATION_KEY = "observation"
+
+
+def make_q_actor(cfg: DictConfig, env: EnvBase) -> QValueActor:
+    """The greedy Q-value actor: ``observation`` -> ``action``, ``action_value``."""
+    channels = env.observation_spec[OBSERVATION_KEY].shape[-3]
+    net = QNetwork(
+        in_channels=channels,
+        channels=tuple(cfg.channels),
+        hidden=cfg.hidden,
+        dueling=cfg.dueling,
+        input_size=env.observation_spec[OBSERVATION_KEY].shape[-1],
+    )
+    return QValueActor(
+        TensorDictModule(net, in_keys=[OBSERVATION_KEY], out_keys=["action_value"]),
+        in_keys=["action_value"],
+        spec=env.action_spec_unbatched,
+    )
+
+
+def make_explorer(
+    cfg: DictConfig, actor: QValueActor, env: EnvBase
+) -> tuple[TensorDictSequential, EGreedyModule]:
+    """``actor`` followed by epsilon-greedy, annealed linearly over ``cfg.annealing_frames``."""
+    greedy = EGreedyModule(
+        env.action_spec_unbatched,
+        eps_init=cfg.eps_init,
+        eps_end=cfg.eps_end,
+        annealing_num_steps=cfg.annealing_frames,
+    )
+    return TensorDictSequential(actor, greedy), greedy
+
+
+def make_loss(cfg: DictConfig, actor: QValueActor) -> tuple[DQNLoss, HardUpdate | SoftUpdate]:
+    """Double DQN loss (``delay_value=True``, ``double_dqn=True``) and its target updater."""
+    loss = DQNLoss(actor, loss_function=cfg.loss_function, delay_value=True, double_dqn=True)
+    loss.make_value_estimator(gamma=cfg.gamma)
+    if cfg.target_update == "hard":
+        updater = HardUpdate(loss, value_network_update_interval=cfg.hard_update_interval)
+    else:
+        updater = SoftUpdate(loss, tau=cfg.soft_update_tau)
+    return loss, updater
+
+
+def make_buffer(cfg: DictConfig, observation_shape: tuple[int, int, int], num_frames: int):
+    """Proportional prioritized replay (alpha, beta) over bit-packed transitions."""
+    return TensorDictPrioritizedReplayBuffer(
+        alpha=cfg.alpha,
+        beta=cfg.beta_init,
+        priority_key="td_error",
+        storage=LazyTensorStorage(cfg.capacity),
+        batch_size=cfg.batch_size,
+        transform=CompactTransitions(observation_shape, num_frames=num_frames),
+    )
+
+
+def make_collector(
+    cfg: DictConfig,
+    env_fn: Callable[[], EnvBase],
+    policy: TensorDictSequential,
+    total_frames: int,
+    init_random_frames: int,
+):
+    """The collector ``cfg.backend`` names: ``sync`` (one process, the batched env),
+    ``multi`` (``cfg.num_workers`` processes, ``MultiSyncCollector``) or ``ray``
+    (``Collector(backend="ray")``, needs the ``ray`` extra)."""
+    common = dict(
+        frames_per_batch=cfg.frames_per_batch,
+        total_frames=total_frames,
+        init_random_frames=init_random_frames,
+        device=cfg.device,
+        storing_device="cpu",
+    )
+    if cfg.backend == "sync":
+        return Collector(env_fn(), policy, **common)
+    if cfg.backend == "multi":
+        return MultiSyncCollector([env_fn] * cfg.num_workers, policy, **common)
+    if cfg.backend == "ray":
+        return Collector(
+            env_fn,
+            policy,
+            backend="ray",
+            num_collectors=cfg.num_workers,
+            sync=True,
+            backend_options=dict(cfg.get("ray_options") or {}),
+            **common,
+        )
+    raise ValueError(f"collector.backend must be sync, multi or ray, got {cfg.backend!r}")
+
+
+def make_optimizer(cfg: DictConfig, loss: DQNLoss) -> torch.optim.Optimizer:
+    """Adam over the online Q-network's parameters."""
+    return torch.optim.Adam(loss.parameters(), lr=cfg.lr, eps=cfg.eps)
+
+
+def linear_schedule(start: float, end: float, duration: int, t: int) -> float:
+    """``start`` -> ``end`` linearly over ``duration`` steps, then ``end`` (CleanRL style)."""
+    return end + (start - end) * max(0.0, 1.0 - t / max(duration, 1))

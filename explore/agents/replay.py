@@ -1,0 +1,131 @@
+"""Replay memory that stores each transition in under 10 KB.
+
+The Q-network's observation is ``[C, 64, 64]`` uint8: ``F`` stacked egocentric frames (belief
+values 0-2, so 2 bits a pixel) and ``C - F`` global channels (a few bits a pixel). Stored
+naively, a transition holds that observation twice (``observation`` and ``("next",
+"observation")``), i.e. every frame 8 times over and 40 KB at C = 5.
+
+:class:`CompactTransitions` is a replay-buffer transform: on ``extend`` (its ``inv``) it keeps
+the current stack bit-packed and, of the next observation, only what is new in it -- its newest
+frame and its global channels -- because with 1-step targets the next stack's other frames are
+the current stack's last ``F - 1`` frames. On ``sample`` (its ``forward``) it rebuilds both
+observations exactly. Everything else but action, reward and done flags is dropped.
+"""
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs.transforms import Transform
+
+_KEPT = ("action", ("next", "reward"), ("next", "done"), ("next", "terminated"))
+
+
+def pack_bits(values: torch.Tensor, bits: int) -> torch.Tensor:
+    """Pack ``[*, N]`` uint8 values below ``2**bits`` into ``[*, N * bits / 8]`` uint8.
+
+    ``bits`` must be 1, 2, 4 or 8, and ``N * bits`` a multiple of 8.
+    """
+    if bits not in (1, 2, 4, 8):
+        raise ValueError(f"bits must be 1, 2, 4 or 8, got {bits}")
+    per_byte = 8 // bits
+    if values.shape[-1] % per_byte:
+        raise ValueError(f"last dimension {values.shape[-1]} is not a multiple of {per_byte}")
+    grouped = values.reshape(*values.shape[:-1], -1, per_byte)
+    shifts = torch.arange(per_byte, device=values.device, dtype=torch.uint8) * bits
+    return (grouped << shifts).sum(-1, dtype=torch.uint8)
+
+
+def unpack_bits(packed: torch.Tensor, bits: int) -> torch.Tensor:
+    """Inverse of :func:`pack_bits`: ``[*, M]`` uint8 -> ``[*, M * 8 / bits]`` uint8."""
+    per_byte = 8 // bits
+    shifts = torch.arange(per_byte, device=packed.device, dtype=torch.uint8) * bits
+    mask = (1 << bits) - 1
+    return ((packed[..., None] >> shifts) & mask).reshape(*packed.shape[:-1], -1)
+
+
+class CompactTransitions(Transform):
+    """Bit-packs transitions for the replay buffer and rebuilds them on sampling.
+
+    Args:
+        observation_shape: ``(C, H, W)`` of the observation.
+        observation_key: the stacked ``[*, C, H, W]`` uint8 observation.
+        num_frames: ``F``, the leading channels that are stacked frames (shifted by one each
+            step); the remaining channels are stored in full for both observations.
+        frame_bits: bits per frame pixel (2 for belief values 0-2).
+        global_bits: bits per pixel of the other channels.
+    """
+
+    def __init__(
+        self,
+        observation_shape: tuple[int, int, int],
+        observation_key: str = "observation",
+        num_frames: int = 4,
+        frame_bits: int = 2,
+        global_bits: int = 4,
+    ) -> None:
+        super().__init__(in_keys=[], out_keys=[])
+        if not 0 < num_frames <= observation_shape[0]:
+            raise ValueError(f"num_frames={num_frames} must be in [1, {observation_shape[0]}]")
+        self.observation_shape = tuple(observation_shape)
+        self.observation_key = observation_key
+        self.num_frames = num_frames
+        self.frame_bits = frame_bits
+        self.global_bits = global_bits
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Called by ``ReplayBuffer.extend``: ``[N]`` transitions -> their packed form."""
+        key, frames = self.observation_key, self.num_frames
+        obs = tensordict.get(key)
+        next_obs = tensordict.get(("next", key))
+        if tuple(obs.shape[-3:]) != self.observation_shape or obs.dtype != torch.uint8:
+            raise ValueError(
+                f"{key} must be uint8 [*, {self.observation_shape}], got {obs.dtype} "
+                f"{tuple(obs.shape)}"
+            )
+        high = max(int(obs.max()), int(next_obs.max())) if obs.numel() else 0
+        if high >= 2 ** max(self.frame_bits, self.global_bits):
+            raise ValueError(f"{key} holds value {high}, too large for the configured bits")
+        packed = tensordict.select(*_KEPT, strict=False).clone(recurse=False)
+        shape = obs.shape[:-3]
+        packed.set(
+            "frames", pack_bits(obs[..., :frames, :, :].reshape(*shape, -1), self.frame_bits)
+        )
+        packed.set(
+            "global", pack_bits(obs[..., frames:, :, :].reshape(*shape, -1), self.global_bits)
+        )
+        newest = next_obs[..., frames - 1, :, :].reshape(*shape, -1)
+        packed.set(("next", "frame"), pack_bits(newest, self.frame_bits))
+        packed.set(
+            ("next", "global"),
+            pack_bits(next_obs[..., frames:, :, :].reshape(*shape, -1), self.global_bits),
+        )
+        return packed
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Called on sampled data: rebuilds ``observation`` and ``("next", "observation")``."""
+        channels, height, width = self.observation_shape
+        frames = self.num_frames
+        shape = tensordict.batch_size
+        stack = unpack_bits(tensordict.get("frames"), self.frame_bits)
+        stack = stack.reshape(*shape, frames, height, width)
+        glob = unpack_bits(tensordict.get("global"), self.global_bits)
+        glob = glob.reshape(*shape, channels - frames, height, width)
+        newest = unpack_bits(tensordict.get(("next", "frame")), self.frame_bits)
+        newest = newest.reshape(*shape, 1, height, width)
+        next_glob = unpack_bits(tensordict.get(("next", "global")), self.global_bits)
+        next_glob = next_glob.reshape(*shape, channels - frames, height, width)
+        out = tensordict.exclude("frames", "global", ("next", "frame"), ("next", "global"))
+        out.set(self.observation_key, torch.cat([stack, glob], dim=-3))
+        out.set(
+            ("next", self.observation_key),
+            torch.cat([stack[..., 1:, :, :], newest, next_glob], dim=-3),
+        )
+        return out
+
+    _call = forward
+    inv = _inv_call
+
+
+def bytes_per_transition(packed: TensorDictBase) -> float:
+    """Mean bytes one stored (packed) transition takes in a tensordict of ``[N]`` transitions."""
+    total = sum(v.numel() * v.element_size() for v in packed.values(True, True))
+    return total / max(packed.numel(), 1)

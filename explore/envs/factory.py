@@ -1,0 +1,121 @@
+"""``make_env(cfg)``: the training env the seed describes, composed from TorchRL transforms.
+
+``GridExplorerEnv`` -> ``StepCounter(max_steps)`` -> ``RewardSum`` (``episode_reward``: the
+area explored so far, m^2) -> ``CatFrames(frames)`` over ``local_map``
+-> ``GlobalMapTransform`` (if ``global_map``) -> ``APFRewardTransform`` (if ``apf.lambda_ > 0``)
+-> ``CatTensors`` into ``observation [B, frames + C, 64, 64]`` uint8 -> ``ExcludeTransform`` of the
+full-size ``belief`` and the intermediate images, so nothing that stores transitions ever holds a
+full map.
+
+The seed's three variants are one switch each: baseline (``global_map=false``,
+``apf.lambda_=0``), + global observation (``global_map=true``), + APF reward (``apf.lambda_>0``).
+"""
+
+from omegaconf import DictConfig, OmegaConf
+from torchrl.envs import (
+    CatFrames,
+    CatTensors,
+    Compose,
+    ExcludeTransform,
+    RewardSum,
+    StepCounter,
+    TransformedEnv,
+)
+
+from explore.contract import BELIEF_KEY, LOCAL_MAP_KEY
+from explore.envs.grid_explorer import GridExplorerEnv
+from explore.maps import MapSet, make_mapset
+from explore.sim.frontier import update_radius_for
+from explore.sim.params import SimParams
+from explore.transforms import APFRewardTransform, GlobalMapTransform
+
+OBSERVATION_KEY = "observation"
+LOCAL_FRAMES_KEY = "local_frames"
+GLOBAL_MAP_KEY = "global_map"
+
+
+def sim_params(cfg: DictConfig) -> SimParams:
+    """``SimParams`` from the ``env.sim`` config group (missing fields keep the preset)."""
+    return SimParams(**OmegaConf.to_container(cfg.sim, resolve=True))
+
+
+def make_maps(cfg: DictConfig, which: str = "train") -> MapSet:
+    """The maps of ``env`` (``which="train"``) or of its held-out evaluation set (``"eval"``).
+
+    Procedural: ``num_maps`` plans from ``map_seed`` (train) or ``eval_num_maps`` from
+    ``eval_map_seed``. HouseExpo: the ids of ``id_file`` (train) or ``eval_id_file``.
+    """
+    params = sim_params(cfg)
+    common = dict(cells_per_m=params.cells_per_m, robot_radius_m=params.robot_radius_m)
+    if cfg.source == "procedural":
+        if which == "train":
+            return make_mapset("procedural", num_maps=cfg.num_maps, seed=cfg.map_seed, **common)
+        return make_mapset(
+            "procedural", num_maps=cfg.eval_num_maps, seed=cfg.eval_map_seed, **common
+        )
+    id_file = cfg.id_file if which == "train" else cfg.eval_id_file
+    return make_mapset(
+        cfg.source,
+        path=cfg.houseexpo_path,
+        id_file=id_file,
+        max_side_cells=cfg.max_side_cells,
+        on_error="skip",
+        **common,
+    )
+
+
+def make_env(
+    cfg: DictConfig,
+    maps: MapSet,
+    seed: int = 0,
+    num_envs: int | None = None,
+    device: str | None = None,
+) -> TransformedEnv:
+    """The composed training env over ``maps`` (see the module docstring).
+
+    Args:
+        cfg: the ``env`` config group.
+        num_envs, device: override ``cfg.num_envs`` / ``cfg.device`` (e.g. for evaluation).
+    """
+    params = sim_params(cfg)
+    base = GridExplorerEnv(
+        maps,
+        batch_size=num_envs or cfg.num_envs,
+        params=params,
+        device=device or cfg.device,
+        seed=seed,
+    )
+    radius = update_radius_for(params)
+    transforms = [
+        StepCounter(max_steps=cfg.max_steps),
+        RewardSum(in_keys=["reward"], out_keys=["episode_reward"]),
+        CatFrames(N=cfg.frames, dim=-3, in_keys=[LOCAL_MAP_KEY], out_keys=[LOCAL_FRAMES_KEY]),
+    ]
+    images = [LOCAL_FRAMES_KEY]
+    if cfg.global_map:
+        transforms.append(
+            GlobalMapTransform(
+                size=params.crop_cells,
+                encoding=cfg.global_encoding,
+                update_radius_cells=radius,
+                out_key=GLOBAL_MAP_KEY,
+            )
+        )
+        images.append(GLOBAL_MAP_KEY)
+    if cfg.apf.lambda_ > 0:
+        transforms.append(
+            APFRewardTransform(
+                theta=cfg.apf.theta,
+                beta=cfg.apf.beta,
+                xi=cfg.apf.xi,
+                lambda_=cfg.apf.lambda_,
+                cell_size_m=params.cell_size_m,
+                sim_params=params,
+                update_radius_cells=radius,
+            )
+        )
+    transforms += [
+        CatTensors(in_keys=images, out_key=OBSERVATION_KEY, dim=-3, del_keys=False, sort=False),
+        ExcludeTransform(BELIEF_KEY, LOCAL_MAP_KEY, *images),
+    ]
+    return TransformedEnv(base, Compose(*transforms))

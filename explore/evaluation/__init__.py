@@ -1,0 +1,1 @@
+"""Evaluation: policies on fixed maps and starts, metrics, reports."""

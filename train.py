@@ -1,0 +1,191 @@
+"""Train Double DQN with proportional prioritized replay (the seed's Algorithm 1).
+
+    python train.py                                  # procedural maps, CPU, ~30 min
+    python train.py env=houseexpo total_frames=2_000_000
+    python train.py env.global_map=false env.apf.lambda_=1.0   # the seed's variants
+    python train.py resume=checkpoints/last.pt       # continue a run
+
+Collect with TorchRL's collector, extend the prioritized buffer, sample, Double DQN loss,
+gradient step, write |TD error| back as priorities, update the target, anneal epsilon and beta,
+evaluate greedily on held-out maps, checkpoint. Components come from ``explore.agents.dqn``.
+"""
+
+import math
+import time
+from pathlib import Path
+
+import hydra
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torchrl.record.loggers import get_logger
+from tqdm import tqdm
+
+from explore.agents.checkpoint import load_checkpoint, save_checkpoint, shape_config
+from explore.agents.dqn import (
+    linear_schedule,
+    make_buffer,
+    make_collector,
+    make_explorer,
+    make_loss,
+    make_optimizer,
+    make_q_actor,
+)
+from explore.config import validate_train_config
+from explore.envs.factory import OBSERVATION_KEY, make_env, make_maps
+from explore.evaluation.protocol import run_episodes
+
+
+def eval_env_config(cfg: DictConfig) -> DictConfig:
+    """The env config of evaluations: no early termination, no reward shaping."""
+    env = OmegaConf.to_container(cfg.env, resolve=True)
+    env["sim"]["coverage_threshold"] = None
+    env["apf"]["lambda_"] = 0.0
+    return OmegaConf.create(env)
+
+
+def train(cfg: DictConfig) -> dict:
+    """Run one training; returns the final figures (also logged)."""
+    validate_train_config(cfg)
+    torch.manual_seed(cfg.seed)
+    torch.set_num_threads(cfg.threads)
+    run_dir = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
+
+    maps = make_maps(cfg.env, "train")
+    eval_maps = make_maps(cfg.env, "eval")
+    env_fn = lambda: make_env(cfg.env, maps, seed=cfg.seed)  # noqa: E731
+    probe = env_fn()
+    actor = make_q_actor(cfg.model, probe)
+    explorer, greedy = make_explorer(cfg.exploration, actor, probe)
+    loss, target_updater = make_loss(cfg.loss, actor)
+    optimizer = make_optimizer(cfg.optim, loss)
+    observation_shape = tuple(probe.observation_spec[OBSERVATION_KEY].shape[-3:])
+    buffer = make_buffer(cfg.buffer, observation_shape, cfg.env.frames)
+
+    frames, updates = 0, 0
+    if cfg.resume is not None:
+        state = load_checkpoint(cfg.resume, cfg)
+        loss.load_state_dict(state["loss"])
+        optimizer.load_state_dict(state["optimizer"])
+        greedy.load_state_dict(state["exploration"])
+        frames, updates = state["frames"], state["updates"]
+        torch.set_rng_state(state["rng"])
+    init_random = cfg.init_random_frames if frames == 0 else 0
+    collector = make_collector(
+        cfg.collector, env_fn, explorer, cfg.total_frames - frames, init_random
+    )
+    eval_env = make_env(
+        eval_env_config(cfg),
+        eval_maps,
+        seed=cfg.seed,
+        num_envs=min(cfg.eval.num_envs, len(eval_maps)),
+    )
+    eval_index = torch.arange(eval_env.batch_size[0])
+    logger = get_logger(
+        cfg.logger.backend,
+        logger_name=str(run_dir),
+        experiment_name=cfg.logger.experiment_name,
+        **({"project": cfg.logger.project} if cfg.logger.backend == "wandb" else {}),
+    )
+    checkpoint_dir = Path(cfg.checkpoint.dir)
+    refill = buffer.batch_size * 4  # a resumed run refills its empty buffer before learning
+
+    def checkpoint(name: str) -> Path:
+        return save_checkpoint(
+            checkpoint_dir / name,
+            {
+                "loss": loss.state_dict(),
+                "optimizer": optimizer.state_dict(),
+                "exploration": greedy.state_dict(),
+                "frames": frames,
+                "updates": updates,
+                "rng": torch.get_rng_state(),
+                "shape_config": shape_config(cfg),
+                "config": OmegaConf.to_container(cfg, resolve=True),
+            },
+        )
+
+    def evaluate() -> float:
+        curves = run_episodes(actor, eval_env, eval_index, start_seed=0, steps=cfg.env.max_steps)
+        return curves.coverage[:, -1].mean().item()
+
+    next_eval = (frames // cfg.eval.interval_frames + 1) * cfg.eval.interval_frames
+    next_checkpoint = (
+        frames // cfg.checkpoint.interval_frames + 1
+    ) * cfg.checkpoint.interval_frames
+    figures: dict = {}
+    bar = tqdm(total=cfg.total_frames, initial=frames, unit="frame", desc="train")
+    start, start_frames = time.perf_counter(), frames
+    for data in collector:
+        batch = data.numel()
+        frames += batch
+        bar.update(batch)
+        greedy.step(batch)
+        buffer.extend(data.reshape(-1))
+        done = data["next", "done"].squeeze(-1)
+        if done.any():
+            figures["train/episode_coverage"] = data["next", "coverage"][done].mean().item()
+            figures["train/episode_reward"] = data["next", "episode_reward"][done].mean().item()
+        if frames >= cfg.init_random_frames and len(buffer) >= refill:
+            for _ in range(cfg.updates_per_batch):
+                sample = buffer.sample()
+                loss_td = loss(sample)
+                optimizer.zero_grad(set_to_none=True)
+                loss_td["loss"].backward()
+                grad_norm = torch.nn.utils.clip_grad_norm_(
+                    loss.parameters(), cfg.loss.max_grad_norm
+                )
+                optimizer.step()
+                target_updater.step()
+                # DQNLoss writes the squared TD error; Algorithm 1 sets p = |delta|.
+                sample.set("td_error", sample.get("td_error").sqrt())
+                buffer.update_tensordict_priority(sample)
+                updates += 1
+            figures["train/loss"] = loss_td["loss"].item()
+            figures["train/td_error"] = sample.get("td_error").mean().item()
+            figures["train/grad_norm"] = grad_norm.item()
+        buffer.sampler.beta = linear_schedule(cfg.buffer.beta_init, 1.0, cfg.total_frames, frames)
+        collector.update_policy_weights_()
+        elapsed = time.perf_counter() - start
+        figures.update(
+            {
+                "train/epsilon": greedy.eps.item(),
+                "train/beta": buffer.sampler.beta,
+                "train/frames_per_s": (frames - start_frames) / max(elapsed, 1e-9),
+                "train/updates": updates,
+            }
+        )
+        if frames >= next_eval:
+            figures["eval/coverage_200"] = evaluate()
+            next_eval += cfg.eval.interval_frames
+        if frames >= next_checkpoint:
+            checkpoint("last.pt")
+            next_checkpoint += cfg.checkpoint.interval_frames
+        for name, value in figures.items():
+            if isinstance(value, float) and not math.isnan(value):
+                logger.log_scalar(name, value, step=frames)
+        bar.set_postfix(
+            fps=f"{figures['train/frames_per_s']:.0f}",
+            cov=f"{figures.get('train/episode_coverage', float('nan')):.2f}",
+            loss=f"{figures.get('train/loss', float('nan')):.3g}",
+            eps=f"{figures['train/epsilon']:.2f}",
+        )
+    bar.close()
+    collector.shutdown()
+    figures["eval/coverage_200"] = evaluate()
+    logger.log_scalar("eval/coverage_200", figures["eval/coverage_200"], step=frames)
+    path = checkpoint("last.pt")
+    figures["wall_time_s"] = time.perf_counter() - start
+    print(
+        f"final greedy coverage at {cfg.env.max_steps} steps on held-out maps: "
+        f"{figures['eval/coverage_200']:.3f}; checkpoint {path}"
+    )
+    return figures
+
+
+@hydra.main(config_path="configs", config_name="train", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    train(cfg)
+
+
+if __name__ == "__main__":
+    main()
