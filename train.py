@@ -16,6 +16,7 @@ from pathlib import Path
 
 import hydra
 import torch
+from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 from torchrl.record.loggers import get_logger
 from tqdm import tqdm
@@ -43,12 +44,11 @@ def eval_env_config(cfg: DictConfig) -> DictConfig:
     return OmegaConf.create(env)
 
 
-def train(cfg: DictConfig) -> dict:
-    """Run one training; returns the final figures (also logged)."""
+def train(cfg: DictConfig, run_dir: Path) -> dict:
+    """Run one training, logging under ``run_dir``; returns the final figures."""
     validate_train_config(cfg)
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
-    run_dir = Path(hydra.core.hydra_config.HydraConfig.get().runtime.output_dir)
 
     maps = make_maps(cfg.env, "train")
     eval_maps = make_maps(cfg.env, "eval")
@@ -184,7 +184,7 @@ def train(cfg: DictConfig) -> dict:
 
 @hydra.main(config_path="configs", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    train(cfg)
+    train(cfg, Path(HydraConfig.get().runtime.output_dir))
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ eval:
   interval_frames: 50_000   # greedy evaluation on held-out maps every this many frames
   num_envs: 32
 checkpoint:
-  dir: checkpoints
+  dir: ${hydra:runtime.output_dir}/checkpoints
   interval_frames: 50_000
 resume: null                # path of a checkpoint to continue from
 hydra:

@@ -19,4 +19,14 @@ apf:                    # seed's artificial-potential-field reward, eqs 6-9
   theta: 1.0
   beta: 1.0
   xi: 0.1
-sim: {}                 # SimParams overrides; empty = the houseexpo preset
+sim:                    # explore.sim.SimParams; these are the houseexpo preset
+  cells_per_m: 16.0
+  robot_radius_m: 0.2
+  forward_m: 1.0
+  turn_deg: 30.0
+  laser_range_m: 2.0
+  fov_deg: 180.0
+  num_beams: 180
+  crop_m: 4.0
+  crop_cells: 64
+  coverage_threshold: 0.95  # null: never terminate

@@ -5,6 +5,7 @@ world and belief grids of its ``B`` robots, their poses and counters, and the sp
 fixed sequence of batched kernel calls with no Python loop over the batch.
 """
 
+import secrets
 from collections.abc import Sequence
 
 import numpy as np
@@ -109,7 +110,7 @@ class GridExplorerEnv(EnvBase):
         self._disc = flat_offsets(disc, self.grid_shape[1])
         self._generator = torch.Generator()
         self._make_specs(num, height, width)
-        self.set_seed(torch.seed() % 2**31 if seed is None else seed)
+        self.set_seed(seed)
 
     def _make_specs(self, num: int, height: int, width: int) -> None:
         crop = self.params.crop_cells
@@ -136,7 +137,8 @@ class GridExplorerEnv(EnvBase):
         )
 
     def _set_seed(self, seed: int | None) -> None:
-        self._generator.manual_seed(int(seed) if seed is not None else torch.seed() % 2**31)
+        """Seed the env's own generator (None: fresh entropy; torch's global RNG is untouched)."""
+        self._generator.manual_seed(int(seed) if seed is not None else secrets.randbits(31))
 
     # ------------------------------------------------------------------ reset
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
@@ -150,7 +152,12 @@ class GridExplorerEnv(EnvBase):
             raise IndexError(f"{MAP_INDEX_KEY} must be in [0, {len(self.maps)}), got {map_index}")
         self._start_episodes(rows, map_index, start_seed)
         _, crop = self._sense()
-        return self._observation(crop, reward=None)
+        out = self._observation(crop, reward=None)
+        # An episode whose first scan already reaches the threshold ends at its first step:
+        # TorchRL requires a reset to leave every row not done.
+        for key in ("done", "terminated"):
+            out[key].zero_()
+        return out
 
     def _reset_value(
         self, tensordict: TensorDictBase | None, key: str, rows: torch.Tensor, high: int

@@ -14,11 +14,19 @@ def _crop_offsets(params: SimParams) -> torch.Tensor:
     i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
     ahead = (n // 2 - i) * params.crop_scale  # cells in front of the robot
     right = (j - n // 2) * params.crop_scale  # cells to its right
-    angle = np.arange(params.num_headings)[:, None, None] * np.radians(params.turn_deg)
-    d_row, d_col = -np.sin(angle), np.cos(angle)  # forward; right is (d_col, -d_row)
-    off_row = np.floor(ahead * d_row + right * d_col + 0.5).astype(np.int64)
-    off_col = np.floor(ahead * d_col - right * d_row + 0.5).astype(np.int64)
-    return torch.as_tensor(np.stack([off_row, off_col], axis=-1))
+    # Headings a quarter turn apart get exactly rotated offsets, so rounding ties break alike.
+    quarter = params.num_headings // 4 if params.num_headings % 4 == 0 else params.num_headings
+    tables = []
+    for h in range(params.num_headings):
+        angle = np.radians((h % quarter) * params.turn_deg)
+        d_row, d_col = -np.sin(angle), np.cos(angle)  # forward; right is (d_col, -d_row)
+        # rint rounds ties symmetrically (rint(-x) = -rint(x)), so it commutes with the rotation
+        off_row = np.rint(ahead * d_row + right * d_col).astype(np.int64)
+        off_col = np.rint(ahead * d_col - right * d_row).astype(np.int64)
+        for _ in range(h // quarter):  # a quarter turn left: (d_row, d_col) -> (-d_col, d_row)
+            off_row, off_col = -off_col, off_row
+        tables.append(np.stack([off_row, off_col], axis=-1))
+    return torch.as_tensor(np.stack(tables))
 
 
 def crop_offsets(params: SimParams, device: torch.device | str = "cpu") -> torch.Tensor:

@@ -112,10 +112,8 @@ def gather_cells(
     band = grid.reshape(num * height, width).index_select(0, row_index.view(-1))
     band = band.view(-1, rows.shape[1], width)
     window = band.gather(2, cols.clamp(0, width - 1)[:, None, :].expand(-1, rows.shape[1], -1))
-    row_out = (rows < 0) | (rows >= height)
-    col_out = (cols < 0) | (cols >= width)
-    if bool(row_out.any() | col_out.any()):
-        window.masked_fill_(row_out[:, :, None] | col_out[:, None, :], fill)
+    window[(rows < 0) | (rows >= height)] = fill
+    window.transpose(1, 2)[(cols < 0) | (cols >= width)] = fill
     return window
 
 
@@ -161,18 +159,20 @@ def block_stats(frontier: torch.Tensor, origin: torch.Tensor, block: int) -> tor
     """
     num, height, width = frontier.shape
     rows_b, cols_b = height // block, width // block
-    cells = frontier.view(num, rows_b, block, cols_b, block)
-    row_counts = cells.sum(4, dtype=torch.float32)  # [N, rows_b, block, cols_b]
-    col_counts = cells.sum(2, dtype=torch.float32)  # [N, rows_b, cols_b, block]
     device = frontier.device
-    origin_f = origin.to(torch.float32) + 0.5
-    row_centre = origin_f[:, 0, None] + torch.arange(height, device=device)
-    col_centre = origin_f[:, 1, None] + torch.arange(width, device=device)
-    row_centre = row_centre.view(num, rows_b, block, 1)
-    col_centre = col_centre.view(num, 1, cols_b, block)
+    # one matmul sums each cell row over every block's columns: counts and local column sums
+    col = torch.arange(width, device=device)
+    weights = torch.zeros(width, 2 * cols_b, device=device)
+    weights[col, col // block] = 1.0
+    weights[col, cols_b + col // block] = col.to(torch.float32)
+    per_row = frontier.to(torch.float32).view(num * height, width) @ weights
+    per_row = per_row.view(num, rows_b, block, 2 * cols_b)
+    row_counts = per_row[..., :cols_b]  # [N, rows_b, block, cols_b]
+    local_row = torch.arange(height, device=device, dtype=torch.float32).view(rows_b, block, 1)
     count = row_counts.sum(2)
-    sum_row = (row_counts * row_centre).sum(2)
-    sum_col = (col_counts * col_centre).sum(3)
+    origin_f = origin.to(torch.float32)[:, None, None, :] + 0.5
+    sum_row = (row_counts * local_row).sum(2) + count * origin_f[..., 0]
+    sum_col = per_row[..., cols_b:].sum(2) + count * origin_f[..., 1]
     return torch.stack([count, sum_row, sum_col], dim=-1)
 
 
@@ -212,10 +212,10 @@ def label_components(occupied: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor
     query = padded[:, None] + offsets
     pos = torch.searchsorted(padded, query).clamp_(max=count - 1)
     own = torch.arange(count, device=device)
-    neighbours = torch.where(padded[pos] == query, pos, own[:, None])
+    neighbours = torch.where(padded[pos] == query, pos, own[:, None]).T.contiguous()  # [8, K]
     label = own
     while True:
-        low = torch.minimum(label[neighbours].amin(1), label)
+        low = torch.minimum(label[neighbours].amin(0), label)
         hooked = label.scatter_reduce(0, label, low, "amin")
         hooked = torch.minimum(hooked, low)
         while True:

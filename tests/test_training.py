@@ -1,0 +1,189 @@
+"""The training pipeline: compact replay, config validation, checkpoints, a run that resumes."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from functools import partial
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from torchrl.collectors import Collector
+
+from explore.agents.checkpoint import load_checkpoint, save_checkpoint, shape_config
+from explore.agents.dqn import make_buffer, make_collector, make_explorer, make_q_actor
+from explore.agents.replay import CompactTransitions, bytes_per_transition, pack_bits, unpack_bits
+from explore.config import ConfigError, validate_train_config
+from explore.envs.factory import OBSERVATION_KEY, make_env, make_maps
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def smoke_config(*overrides: str):
+    with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
+        return compose(config_name="smoke", overrides=list(overrides))
+
+
+@pytest.fixture(scope="module")
+def collected():
+    """Two batches of transitions from the composed env under random actions."""
+    cfg = smoke_config()
+    env = make_env(cfg.env, make_maps(cfg.env), seed=0)
+    collector = Collector(env, None, frames_per_batch=8 * 50, total_frames=8 * 100)
+    data = torch.cat([batch.reshape(-1) for batch in collector])
+    collector.shutdown()
+    return data
+
+
+@pytest.mark.parametrize("bits", [1, 2, 4, 8])
+def test_pack_bits_round_trips(bits):
+    values = torch.randint(0, 2**bits, (3, 64), dtype=torch.uint8)
+    packed = pack_bits(values, bits)
+    assert packed.shape == (3, 64 * bits // 8)
+    assert torch.equal(unpack_bits(packed, bits), values)
+
+
+def test_compact_transitions_rebuild_both_observations_exactly(collected):
+    transform = CompactTransitions(tuple(collected[OBSERVATION_KEY].shape[-3:]))
+    rebuilt = transform(transform.inv(collected.clone()))
+    assert torch.equal(rebuilt[OBSERVATION_KEY], collected[OBSERVATION_KEY])
+    assert torch.equal(rebuilt["next", OBSERVATION_KEY], collected["next", OBSERVATION_KEY])
+    for key in ["action", ("next", "reward"), ("next", "done"), ("next", "terminated")]:
+        assert torch.equal(rebuilt[key], collected[key])
+
+
+def test_a_stored_transition_takes_at_most_10_kb(collected):
+    cfg = smoke_config()
+    buffer = make_buffer(cfg.buffer, tuple(collected[OBSERVATION_KEY].shape[-3:]), 4)
+    buffer.extend(collected)
+    stored = buffer.storage.get(torch.arange(len(buffer)))
+    assert bytes_per_transition(stored) <= 10 * 1024
+    sample = buffer.sample()
+    assert sample[OBSERVATION_KEY].shape[1:] == collected[OBSERVATION_KEY].shape[1:]
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("optim.lr=-0.001", "optim.lr"),
+        ("collector.frames_per_batch=250", "multiple of env.num_envs"),
+        ("env.source=mars", "env.source"),
+        ("env.source=houseexpo", "env.houseexpo_path"),
+        ("env.sim.turn_deg=7", "env.sim"),
+        ("buffer.alpha=2", "buffer.alpha"),
+        ("collector.backend=carrier_pigeon", "collector.backend"),
+    ],
+)
+def test_impossible_config_values_get_a_clear_message(override, message):
+    if override == "env.source=houseexpo":
+        override = "env.houseexpo_path=/nonexistent/houseexpo.tar.gz"
+        cfg = smoke_config("env.source=houseexpo", override)
+    else:
+        cfg = smoke_config(override)
+    with pytest.raises(ConfigError, match=message):
+        validate_train_config(cfg)
+
+
+def test_the_default_configs_are_valid():
+    validate_train_config(smoke_config())
+    with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
+        validate_train_config(compose(config_name="train"))
+
+
+def test_checkpoint_of_another_network_is_refused(tmp_path):
+    path = save_checkpoint(tmp_path / "c.pt", {"shape_config": shape_config(smoke_config())})
+    with pytest.raises(ValueError, match="model"):
+        load_checkpoint(path, smoke_config("model.hidden=64"))
+
+
+def test_failed_checkpoint_write_keeps_the_previous_one(tmp_path, monkeypatch):
+    path = save_checkpoint(tmp_path / "c.pt", {"frames": 1})
+
+    def broken_save(obj, f):
+        Path(f).write_bytes(b"partial")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(torch, "save", broken_save)
+    with pytest.raises(OSError):
+        save_checkpoint(path, {"frames": 2})
+    assert torch.load(path, weights_only=True) == {"frames": 1}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.pt"]
+
+
+def _run_train(cfg, run_dir):
+    from train import train
+
+    return train(cfg, run_dir)
+
+
+@pytest.mark.slow
+def test_smoke_training_runs_then_resumes_from_its_checkpoint(tmp_path):
+    cfg = smoke_config(f"checkpoint.dir={tmp_path}")
+    figures = _run_train(cfg, tmp_path)
+    assert 0.0 < figures["eval/coverage_200"] <= 1.0
+    state = torch.load(tmp_path / "last.pt", weights_only=True)
+    assert state["frames"] == cfg.total_frames and state["updates"] > 0
+    resumed = smoke_config(
+        f"checkpoint.dir={tmp_path}", f"resume={tmp_path / 'last.pt'}", "total_frames=2560"
+    )
+    _run_train(resumed, tmp_path)
+    state = torch.load(tmp_path / "last.pt", weights_only=True)
+    assert state["frames"] == 2560
+
+
+@pytest.mark.slow
+def test_a_run_killed_with_sigkill_resumes_losing_at_most_one_interval(tmp_path):
+    overrides = [
+        f"checkpoint.dir={tmp_path}",
+        f"hydra.run.dir={tmp_path / 'run'}",
+        "total_frames=100000",
+        "checkpoint.interval_frames=256",
+    ]
+    process = subprocess.Popen(
+        [sys.executable, str(ROOT / "train.py"), "--config-name", "smoke", *overrides],
+        cwd=ROOT,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    checkpoint = tmp_path / "last.pt"
+    deadline = time.time() + 240
+    while time.time() < deadline and not (
+        checkpoint.exists() and torch.load(checkpoint, weights_only=True)["frames"] >= 1024
+    ):
+        time.sleep(0.5)
+    os.kill(process.pid, signal.SIGKILL)
+    process.wait()
+    frames = torch.load(checkpoint, weights_only=True)["frames"]
+    assert frames >= 1024
+    resumed = smoke_config(
+        f"checkpoint.dir={tmp_path}", f"resume={checkpoint}", f"total_frames={frames + 512}"
+    )
+    _run_train(resumed, tmp_path)
+    assert torch.load(checkpoint, weights_only=True)["frames"] == frames + 512
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("backend", ["multi", "ray"])
+def test_scale_out_collectors_deliver_whole_batches(backend):
+    cfg = smoke_config(f"collector.backend={backend}", "collector.num_workers=2")
+    maps = make_maps(cfg.env)
+    probe = make_env(cfg.env, maps)
+    actor = make_q_actor(cfg.model, probe)
+    explorer, _ = make_explorer(cfg.exploration, actor, probe)
+    if backend == "ray":
+        ray = pytest.importorskip("ray")
+        ray.init(num_cpus=2, include_dashboard=False, ignore_reinit_error=True)
+    try:
+        collector = make_collector(
+            cfg.collector, partial(make_env, cfg.env, maps), explorer, 4 * 256, 0
+        )
+        batches = [batch for batch in collector]
+        collector.shutdown()
+    finally:
+        if backend == "ray":
+            ray.shutdown()
+    assert sum(b.numel() for b in batches) == 4 * 256
+    assert all(b.reshape(-1)[OBSERVATION_KEY].shape[1:] == (5, 64, 64) for b in batches)
