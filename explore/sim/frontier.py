@@ -112,8 +112,11 @@ def gather_cells(
     band = grid.reshape(num * height, width).index_select(0, row_index.view(-1))
     band = band.view(-1, rows.shape[1], width)
     window = band.gather(2, cols.clamp(0, width - 1)[:, None, :].expand(-1, rows.shape[1], -1))
-    window[(rows < 0) | (rows >= height)] = fill
-    window.transpose(1, 2)[(cols < 0) | (cols >= width)] = fill
+    # integer indices: the cost grows with the number of off-grid rows and columns only
+    out_m, out_i = ((rows < 0) | (rows >= height)).nonzero(as_tuple=True)
+    window[out_m, out_i, :] = fill
+    out_m, out_j = ((cols < 0) | (cols >= width)).nonzero(as_tuple=True)
+    window[out_m, :, out_j] = fill
     return window
 
 

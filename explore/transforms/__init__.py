@@ -1,0 +1,7 @@
+"""TorchRL transforms over the key contract (``belief``, ``pose``): usable on any env that
+writes these keys (see :mod:`explore.contract`)."""
+
+from explore.transforms.apf import APFRewardTransform
+from explore.transforms.global_map import LAYERS, GlobalMapTransform
+
+__all__ = ["LAYERS", "APFRewardTransform", "GlobalMapTransform"]

@@ -1,0 +1,301 @@
+"""``APFRewardTransform``: the seed paper's artificial-potential-field reward (section 4.3.2).
+
+With the robot at ``p`` (cells, converted to metres by ``cell_size_m``), the goal ``g`` the
+centre of the frontier cluster closest to the robot at time ``t`` and ``o(p)`` the known
+obstacle cell nearest to ``p``:
+
+* eqs 6-7, the potential: ``E(p) = theta * d^2(p, g) + beta / (d^2(p, o(p)) + xi)``;
+* eq 8, each action's drop in potential: ``delta(a) = E(p_t) - E(p_{t+1} | a)``;
+* eq 9, the shaping reward: ``R_e = softmax_a(delta)[a_t]`` at the action performed;
+* the reward becomes ``reward + lambda_ * R_e`` (``lambda_ = 0`` leaves it unchanged), and
+  ``R_e`` is also written under ``out_key`` (``"apf_reward"``, ``[*B, 1]`` float32).
+
+Choices:
+
+* **no frontier** (no cluster of at least ``min_cluster_size`` cells): ``R_e = 0``, so the
+  reward is the env's reward alone;
+* **obstacle distance**: to the centre of the nearest ``OCCUPIED`` belief cell, searched within
+  ``obstacle_radius_m``; farther (or no) obstacles count as at ``obstacle_radius_m`` (the
+  repulsion's influence radius);
+* **candidate poses**: ``candidate_poses_fn(pose [*B, 3]) -> [*B, A, 3]`` in action order; the
+  default is :func:`explore.sim.motion.candidate_poses` with ``sim_params`` (kinematics only: a
+  forward move into a known wall is scored where it would land; the repulsive term already
+  penalises ending near walls). With this default both turns keep the position, so their
+  ``delta`` is 0;
+* ``delta`` uses the belief and pose at time ``t`` (the root tensordict of ``_step``).
+
+State: with ``update_radius_cells`` set (e.g. :func:`explore.sim.frontier.update_radius_for`
+for :class:`~explore.envs.GridExplorerEnv`), a :class:`~explore.sim.frontier.FrontierTracker`
+keeps each row's frontier blocks and refreshes only around the robot; the ``delta`` of every
+new observation is computed when it arrives (reset or step) and used at the next step. ``None``
+(default) recomputes everything from the root tensordict at each step (any env). ``forward`` on
+a bare tensordict is stateless: it reads ``belief``, ``pose`` and ``action`` at the root and
+``("next", "reward")``, and writes ``("next", "reward")`` and ``("next", out_key)``.
+"""
+
+from collections.abc import Callable, Sequence
+from functools import partial
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Bounded, Composite
+from torchrl.envs import Transform
+
+from explore.contract import BELIEF_KEY, OCCUPIED, POSE_KEY
+from explore.sim.frontier import FrontierTracker, closest_cluster, gather_cells
+from explore.sim.motion import candidate_poses
+from explore.sim.params import SimParams
+from explore.transforms.global_map import check_belief_pose, reset_rows
+
+
+def nearest_obstacle_dist2(
+    belief: torch.Tensor, points: torch.Tensor, radius_cells: float
+) -> torch.Tensor:
+    """Squared distance from points to the nearest ``OCCUPIED`` cell centre, capped.
+
+    Each point reads the square of cells within ``radius_cells`` of it, its columns ordered by
+    distance from the point, so the nearest occupied cell of a row is its first one.
+
+    Args:
+        belief: ``[N, H, W]`` uint8.
+        points: ``[N, P, 2]`` float ``(row, col)`` in cells.
+        radius_cells: search radius; the result is at most ``radius_cells ** 2``.
+
+    Returns:
+        ``[N, P]`` float32 squared distances in cells^2.
+    """
+    num, count = points.shape[:2]
+    device = belief.device
+    flat = points.reshape(-1, 2).to(torch.float32)
+    cell = torch.floor(flat).to(torch.int64)
+    reach = int(radius_cells) + 1
+    offsets = torch.arange(-reach, reach + 1, device=device)
+    # 0, -1, 1, -2, 2, ... (point in the left half of its cell) or 0, 1, -1, 2, -2, ...
+    by_distance = offsets[torch.argsort(offsets.abs() * 2 - (offsets < 0).long(), stable=True)]
+    right_half = (flat[:, 1:] - cell[:, 1:]) >= 0.5
+    cols = cell[:, 1:] + torch.where(right_half, -by_distance, by_distance)
+    rows = cell[:, :1] + offsets
+    grid = torch.arange(num, device=device).repeat_interleave(count)
+    occupied = gather_cells(belief, rows, cols, grid_index=grid) == OCCUPIED  # [M, S, S]
+    first = occupied.to(torch.uint8).argmax(2, keepdim=True)  # nearest occupied column per row
+    hit = occupied.gather(2, first).squeeze(2)
+    d_col = (cols.to(torch.float32) + 0.5 - flat[:, 1:]).square().gather(1, first.squeeze(2))
+    d_row = (rows.to(torch.float32) + 0.5 - flat[:, :1]).square()
+    dist2 = (d_row + d_col).masked_fill_(~hit, float("inf")).amin(1)
+    return dist2.clamp_(max=radius_cells**2).view(num, count)
+
+
+class APFRewardTransform(Transform):
+    """Add the artificial-potential-field reward ``lambda_ * R_e`` (see the module docstring).
+
+    Args:
+        theta: attraction weight (per m^2).
+        beta: repulsion weight (m^2).
+        xi: repulsion softening (m^2), keeps ``E`` finite at an obstacle.
+        lambda_: weight of ``R_e`` in the reward; 0 turns the shaping off.
+        cell_size_m: cell side in metres (distances are taken in metres).
+        min_cluster_size: smallest frontier cluster that can be the goal, in cells.
+        cluster_block: block side (cells) of the clustering grid
+            (:class:`~explore.sim.frontier.FrontierTracker`; 1 is exact 8-connectivity).
+        obstacle_radius_m: influence radius of the repulsion (metres).
+        candidate_poses_fn: ``pose [*B, 3] -> [*B, A, 3]`` next pose per action; default the
+            kinematics of ``sim_params``.
+        sim_params: motion parameters of the default candidates (default: ``houseexpo``).
+        update_radius_cells: see the module docstring; None recomputes each step.
+        connectivity: 4 or 8, the frontier test's neighbourhood.
+        in_keys: ``(belief_key, pose_key, action_key, reward_key)``.
+        out_key: where ``R_e`` goes (in ``"next"``).
+    """
+
+    def __init__(
+        self,
+        theta: float = 1.0,
+        beta: float = 1.0,
+        xi: float = 0.1,
+        lambda_: float = 1.0,
+        cell_size_m: float = 0.0625,
+        min_cluster_size: int = 8,
+        cluster_block: int = 8,
+        obstacle_radius_m: float = 1.0,
+        candidate_poses_fn: Callable[[torch.Tensor], torch.Tensor] | None = None,
+        sim_params: SimParams | None = None,
+        update_radius_cells: int | None = None,
+        connectivity: int = 4,
+        in_keys: Sequence = (BELIEF_KEY, POSE_KEY, "action", "reward"),
+        out_key: str = "apf_reward",
+    ) -> None:
+        if len(in_keys) != 4:
+            raise ValueError(f"in_keys must be (belief, pose, action, reward) keys, got {in_keys}")
+        if cell_size_m <= 0 or obstacle_radius_m <= 0 or xi <= 0:
+            raise ValueError("cell_size_m, obstacle_radius_m and xi must be > 0")
+        super().__init__(in_keys=list(in_keys), out_keys=[in_keys[3], out_key])
+        self.theta, self.beta, self.xi, self.lambda_ = theta, beta, xi, lambda_
+        self.cell_size_m = cell_size_m
+        self.min_cluster_size = min_cluster_size
+        self.obstacle_radius_cells = obstacle_radius_m / cell_size_m
+        if candidate_poses_fn is None:
+            candidate_poses_fn = partial(candidate_poses, params=sim_params or SimParams())
+        self.candidate_poses_fn = candidate_poses_fn
+        self.update_radius_cells = update_radius_cells
+        self._tracker = FrontierTracker(cluster_block, connectivity, update_radius_cells)
+        self._delta: torch.Tensor | None = None
+        self._found: torch.Tensor | None = None
+
+    # ------------------------------------------------------------- the maths
+    def _deltas(
+        self, belief: torch.Tensor, pose: torch.Tensor, tracker: FrontierTracker
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``delta`` ``[N, A]`` (eq 8) and frontier-found ``[N]`` for beliefs ``[N, H, W]`` and
+        poses ``[N, 3]``, with ``tracker`` holding these beliefs' frontier blocks."""
+        goal, found = closest_cluster(tracker.clusters(self.min_cluster_size), pose[:, :2])
+        candidates = self.candidate_poses_fn(pose)
+        if candidates.shape[:-2] != pose.shape[:-1] or candidates.shape[-1] != 3:
+            raise ValueError(
+                f"candidate_poses_fn must map [*B, 3] poses to [*B, A, 3], got "
+                f"{tuple(candidates.shape)} for {tuple(pose.shape)}"
+            )
+        points = torch.cat([pose[:, None, :2], candidates[..., :2]], dim=1)  # [N, 1 + A, 2]
+        # candidates that stay where the robot is (turns) share its obstacle distance
+        moved = (candidates[..., :2] != pose[:, None, :2]).any(-1).any(0).tolist()
+        which = [0] + [1 + a for a, m in enumerate(moved) if m]
+        searched = nearest_obstacle_dist2(belief, points[:, which], self.obstacle_radius_cells)
+        obstacle2 = searched[:, :1].expand(-1, points.shape[1]).clone()
+        obstacle2[:, which] = searched
+        goal2 = (points - goal[:, None, :]).square().sum(-1)
+        area = self.cell_size_m**2
+        # eqs 6-7: E(p) = theta * d^2(p, goal) + beta / (d^2(p, obstacle) + xi), in metres
+        energy = self.theta * goal2 * area + self.beta / (obstacle2 * area + self.xi)
+        # eq 8: delta(a) = E(p_t) - E(p_{t+1} | a)
+        return energy[:, :1] - energy[:, 1:], found
+
+    def _shaping(
+        self, delta: torch.Tensor, found: torch.Tensor, action: torch.Tensor
+    ) -> torch.Tensor:
+        """eq 9: ``R_e = softmax_a(delta)[a_t]``, 0 where no frontier; ``[N]`` float32."""
+        probs = torch.softmax(delta, dim=-1)
+        r_e = probs.gather(1, action[:, None]).squeeze(1)
+        return torch.where(found, r_e, 0.0)
+
+    # ----------------------------------------------------------------- inputs
+    def _inputs(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
+        belief, pose = check_belief_pose(
+            tensordict.get(self.in_keys[0], None),
+            tensordict.get(self.in_keys[1], None),
+            self.in_keys[:2],
+            type(self).__name__,
+        )
+        return belief, pose
+
+    def _action(self, tensordict: TensorDictBase, batch_shape: torch.Size) -> torch.Tensor:
+        """The performed action as ``[N]`` int64 indices (index, ``[*B, 1]`` or one-hot)."""
+        key = self.in_keys[2]
+        action = tensordict.get(key, None)
+        if action is None:
+            raise KeyError(f"{type(self).__name__}: input key {key!r} not found")
+        shape = tuple(action.shape)
+        if shape == tuple(batch_shape) or shape == (*batch_shape, 1):
+            if action.dtype.is_floating_point or action.dtype == torch.bool:
+                raise ValueError(
+                    f"{type(self).__name__}: {key!r} indices must be integers, got {action.dtype}"
+                )
+            return action.reshape(-1).to(torch.int64)
+        if len(shape) == len(batch_shape) + 1 and shape[:-1] == tuple(batch_shape):
+            return action.reshape(-1, shape[-1]).to(torch.float32).argmax(-1)
+        raise ValueError(
+            f"{type(self).__name__}: {key!r} must be [*B] or [*B, 1] action indices or "
+            f"[*B, A] one-hot with *B = {tuple(batch_shape)}, got shape {shape}"
+        )
+
+    def _add(
+        self, next_tensordict: TensorDictBase, r_e: torch.Tensor, batch_shape: torch.Size
+    ) -> None:
+        reward_key = self.in_keys[3]
+        reward = next_tensordict.get(reward_key, None)
+        if reward is None:
+            raise KeyError(f"{type(self).__name__}: ('next', {reward_key!r}) not found")
+        if tuple(reward.shape) != (*batch_shape, 1) or not reward.dtype.is_floating_point:
+            raise ValueError(
+                f"{type(self).__name__}: {reward_key!r} must be a [*B, 1] float tensor with "
+                f"*B = {tuple(batch_shape)}, got shape {tuple(reward.shape)} and dtype "
+                f"{reward.dtype}"
+            )
+        r_e = r_e.view(*batch_shape, 1).to(reward.dtype)
+        next_tensordict.set(reward_key, reward + self.lambda_ * r_e)
+        next_tensordict.set(self.out_keys[1], r_e.to(torch.float32))
+
+    def _stateless_deltas(
+        self, belief: torch.Tensor, pose: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        tracker = FrontierTracker(self._tracker.block, self._tracker.connectivity)
+        tracker.reset(belief)
+        return self._deltas(belief, pose, tracker)
+
+    def _stateful(self) -> bool:
+        return self.update_radius_cells is not None
+
+    # ------------------------------------------------------------ transform API
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Stateless: shape ``("next", reward)`` of a transition tensordict."""
+        next_tensordict = tensordict.get("next", None)
+        if next_tensordict is None:
+            raise KeyError(f"{type(self).__name__}.forward needs a 'next' sub-tensordict")
+        self._step_stateless(tensordict, next_tensordict)
+        return tensordict
+
+    def _step_stateless(
+        self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
+    ) -> TensorDictBase:
+        """``delta`` from the belief and pose at time ``t`` (the root of ``tensordict``)."""
+        belief, pose = self._inputs(tensordict)
+        batch_shape = belief.shape[:-2]
+        action = self._action(tensordict, batch_shape)
+        delta, found = self._stateless_deltas(
+            belief.reshape(-1, *belief.shape[-2:]), pose.reshape(-1, 3)
+        )
+        self._add(next_tensordict, self._shaping(delta, found, action), batch_shape)
+        return next_tensordict
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        """Stateful mode uses the ``delta`` prepared when time ``t``'s observation arrived, so
+        the root tensordict needs only the action (the env may drop ``belief`` from it)."""
+        belief, pose = self._inputs(next_tensordict)
+        batch_shape = belief.shape[:-2]
+        flat_belief = belief.reshape(-1, *belief.shape[-2:])
+        flat_pose = pose.reshape(-1, 3)
+        cached = self._delta
+        if not self._stateful() or cached is None or cached.shape[0] != flat_pose.shape[0]:
+            return self._step_stateless(tensordict, next_tensordict)
+        action = self._action(tensordict, batch_shape)
+        self._add(next_tensordict, self._shaping(cached, self._found, action), batch_shape)
+        self._tracker.update(flat_belief, flat_pose[:, :2])
+        self._delta, self._found = self._deltas(flat_belief, flat_pose, self._tracker)
+        return next_tensordict
+
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
+        belief, pose = self._inputs(tensordict_reset)
+        batch_shape = belief.shape[:-2]
+        if self._stateful():
+            flat_belief = belief.reshape(-1, *belief.shape[-2:])
+            flat_pose = pose.reshape(-1, 3)
+            self._tracker.reset(flat_belief, reset_rows(tensordict, batch_shape))
+            self._delta, self._found = self._deltas(flat_belief, flat_pose, self._tracker)
+        zeros = torch.zeros(*batch_shape, 1, dtype=torch.float32, device=belief.device)
+        tensordict_reset.set(self.out_keys[1], zeros)
+        return tensordict_reset
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        """``R_e`` in ``[0, 1]`` is declared as an observation, not a reward: a second reward key
+        would make ``env.reward_key`` ambiguous for TorchRL's losses and transforms."""
+        for key in self.in_keys[:2]:
+            if key not in observation_spec.keys(True):
+                raise KeyError(f"{type(self).__name__}: the env has no {key!r} observation")
+        observation_spec[self.out_keys[1]] = Bounded(
+            0.0,
+            1.0,
+            (*observation_spec.shape, 1),
+            dtype=torch.float32,
+            device=observation_spec[self.in_keys[0]].device,
+        )
+        return observation_spec

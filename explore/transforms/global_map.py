@@ -1,0 +1,283 @@
+"""``GlobalMapTransform``: a fixed-size image of the explored map with frontiers and robot pose.
+
+The seed paper (section 4.2, Fig. 4) feeds the agent an image of the whole explored map on
+which the frontiers, the obstacles and the robot's pose are drawn. This transform renders it
+from ``belief`` and ``pose`` at ``size x size`` pixels:
+
+* the map is placed, centred, on a square canvas of ``size * s`` cells with
+  ``s = ceil(max(H, W) / size)`` (padding, never stretching, so the aspect ratio is kept), and
+  every pixel pools an ``s x s`` block of cells: a pixel shows a layer when *any* of its cells
+  does, so downsampling never erases a one-cell wall or frontier;
+* frontier cells are those of :func:`explore.sim.frontier.frontier_mask` (all of them, whatever
+  their cluster size);
+* the robot is drawn at the pixel holding its position, and its heading as the neighbouring
+  pixel one step along the forward vector ``(-sin h, cos h)`` (rounded to the 8-neighbourhood).
+
+Encodings (``encoding=``):
+
+* ``"single"`` -- ``C = 1``: ``UNKNOWN=0``, ``FREE=1``, ``OCCUPIED=2`` (as in the belief),
+  ``FRONTIER=3``, ``ROBOT=4``, ``HEADING=5``; a pixel whose block holds several kinds shows the
+  highest value (robot > heading > frontier > obstacle > free > unknown), so a wall and a
+  frontier in the same block show as frontier -- use ``"layers"`` to keep both;
+* ``"layers"`` -- ``C = 4`` binary channels in the order of :data:`LAYERS`: obstacle, frontier,
+  robot (2 at the robot's pixel, 1 at its heading pixel), known free.
+
+Incremental state: with ``update_radius_cells`` set (e.g.
+:func:`explore.sim.frontier.update_radius_for` for :class:`~explore.envs.GridExplorerEnv`),
+the transform keeps the pooled map of each env row between steps and after a step recomputes
+only the pixels whose blocks meet the square of that half-side around the new pose; a reset
+recomputes the reset rows. ``None`` (default) recomputes the whole image every time, which is
+right for envs whose beliefs can change anywhere. ``forward`` (bare tensordicts, replay
+buffers, ``nn.Sequential``) is always stateless.
+"""
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Bounded, Composite
+from torchrl.envs import Transform
+
+from explore.contract import BELIEF_KEY, FREE, OCCUPIED, POSE_KEY
+from explore.sim.frontier import OUTSIDE, window_frontier
+
+FRONTIER = 3
+ROBOT = 4
+HEADING = 5
+LAYERS = ("obstacle", "frontier", "robot", "free")
+ENCODINGS = ("single", "layers")
+
+
+def check_belief_pose(
+    belief: torch.Tensor | None, pose: torch.Tensor | None, keys: Sequence, owner: str
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Check ``belief [*B, H, W] uint8`` and ``pose [*B, 3] float32``; raise naming the key."""
+    belief_key, pose_key = keys
+    if belief is None or pose is None:
+        missing = belief_key if belief is None else pose_key
+        raise KeyError(f"{owner}: input key {missing!r} not found")
+    if belief.dtype != torch.uint8 or belief.ndim < 2:
+        raise ValueError(
+            f"{owner}: {belief_key!r} must be a [*B, H, W] uint8 tensor, got shape "
+            f"{tuple(belief.shape)} and dtype {belief.dtype}"
+        )
+    if pose.dtype != torch.float32 or tuple(pose.shape) != (*belief.shape[:-2], 3):
+        raise ValueError(
+            f"{owner}: {pose_key!r} must be a [*B, 3] float32 tensor with *B = "
+            f"{tuple(belief.shape[:-2])} (from {belief_key!r}), got shape {tuple(pose.shape)} "
+            f"and dtype {pose.dtype}"
+        )
+    return belief, pose
+
+
+def reset_rows(tensordict: TensorDictBase | None, batch_shape: torch.Size) -> torch.Tensor | None:
+    """The flattened ``[N]`` bool rows a reset touches, or None when it resets every row."""
+    if tensordict is None or "_reset" not in tensordict.keys():
+        return None
+    flag = tensordict.get("_reset")
+    return flag.reshape(*batch_shape, -1).any(-1).reshape(-1)
+
+
+class GlobalMapTransform(Transform):
+    """Write a ``[*B, C, size, size]`` uint8 global map image (see the module docstring).
+
+    Args:
+        size: image side in pixels.
+        encoding: ``"single"`` (``C = 1``) or ``"layers"`` (``C = 4``, :data:`LAYERS`).
+        update_radius_cells: half-side of the square around the robot refreshed after a step
+            (cells), or None to recompute the whole image each time.
+        connectivity: 4 or 8, the frontier test's neighbourhood.
+        in_keys: ``(belief_key, pose_key)``.
+        out_key: where the image goes.
+    """
+
+    def __init__(
+        self,
+        size: int = 64,
+        encoding: str = "single",
+        update_radius_cells: int | None = None,
+        connectivity: int = 4,
+        in_keys: Sequence = (BELIEF_KEY, POSE_KEY),
+        out_key: str = "global_map",
+    ) -> None:
+        if encoding not in ENCODINGS:
+            raise ValueError(f"encoding must be one of {ENCODINGS}, got {encoding!r}")
+        if size < 2:
+            raise ValueError(f"size must be >= 2, got {size}")
+        if connectivity not in (4, 8):
+            raise ValueError(f"connectivity must be 4 or 8, got {connectivity}")
+        if len(in_keys) != 2:
+            raise ValueError(f"in_keys must be (belief_key, pose_key), got {in_keys}")
+        super().__init__(in_keys=list(in_keys), out_keys=[out_key])
+        self.size = size
+        self.encoding = encoding
+        self.update_radius_cells = update_radius_cells
+        self.connectivity = connectivity
+        self._pooled: torch.Tensor | None = None
+        self._map_shape: tuple[int, int] | None = None
+
+    @property
+    def channels(self) -> int:
+        return 1 if self.encoding == "single" else len(LAYERS)
+
+    # ---------------------------------------------------------------- geometry
+    def _geometry(self, height: int, width: int) -> tuple[int, int, int]:
+        """Cells per pixel ``s`` and the map's offset ``(row, col)`` on the canvas."""
+        scale = -(-max(height, width) // self.size)
+        side = scale * self.size
+        return scale, (side - height) // 2, (side - width) // 2
+
+    def _pool(self, belief: torch.Tensor, first: torch.Tensor, span: int) -> torch.Tensor:
+        """Pixels ``first .. first + span`` (per row and column) of each map.
+
+        Args:
+            belief: ``[N, H, W]`` uint8.
+            first: ``[N, 2]`` int64 first pixel ``(row, col)`` of each window.
+
+        Returns:
+            ``[N, L, span, span]`` uint8 pooled layers without the robot: ``L = 1`` code
+            (``single``) or ``L = 3`` (obstacle, frontier, free).
+        """
+        scale, off_row, off_col = self._geometry(*belief.shape[1:])
+        offset = torch.tensor([off_row, off_col], device=belief.device)
+        side = span * scale
+        cells, frontier = window_frontier(
+            belief, first * scale - offset, (side, side), self.connectivity
+        )
+        num = belief.shape[0]
+        if self.encoding == "single":
+            code = cells.masked_fill(cells == OUTSIDE, 0).masked_fill_(frontier, FRONTIER)
+            code = code.view(num, span, scale, span, scale).amax(4).amax(2)
+            return code[:, None]
+        layers = torch.stack([cells == OCCUPIED, frontier, cells == FREE], dim=1)
+        return layers.view(num, 3, span, scale, span, scale).any(5).any(3).to(torch.uint8)
+
+    def _full(self, belief: torch.Tensor) -> torch.Tensor:
+        first = torch.zeros(belief.shape[0], 2, dtype=torch.int64, device=belief.device)
+        return self._pool(belief, first, self.size)
+
+    def _robot_pixels(self, pose: torch.Tensor, map_shape: tuple[int, int]) -> torch.Tensor:
+        """``[N, 3]`` pose -> ``[N, 2, 2]`` int64 pixels ``(row, col)`` of robot and heading."""
+        scale, off_row, off_col = self._geometry(*map_shape)
+        offset = torch.tensor([off_row, off_col], device=pose.device, dtype=pose.dtype)
+        centre = torch.floor((pose[:, :2] + offset) / scale).to(torch.int64)
+        step = torch.stack([-torch.sin(pose[:, 2]), torch.cos(pose[:, 2])], dim=-1)
+        heading = centre + torch.round(step).to(torch.int64)
+        return torch.stack([centre, heading], dim=1).clamp(0, self.size - 1)
+
+    def _render(
+        self, pooled: torch.Tensor, pose: torch.Tensor, map_shape: tuple[int, int]
+    ) -> torch.Tensor:
+        """Pooled layers ``[N, L, S, S]`` + pose ``[N, 3]`` -> image ``[N, C, S, S]`` uint8."""
+        num, size = pooled.shape[0], self.size
+        pixels = self._robot_pixels(pose, map_shape)
+        flat_pixel = pixels[..., 0] * size + pixels[..., 1]  # [N, 2]: robot, heading
+        rows = torch.arange(num, device=pose.device)
+        if self.encoding == "single":
+            image = pooled.clone()
+            values = (HEADING, ROBOT)
+        else:
+            zeros = torch.zeros_like(pooled[:, :1])
+            image = torch.cat([pooled[:, :2], zeros, pooled[:, 2:]], dim=1)
+            rows = rows * len(LAYERS) + LAYERS.index("robot")
+            values = (1, 2)
+        flat = image.view(-1, size * size)
+        flat[rows, flat_pixel[:, 1]] = values[0]
+        flat[rows, flat_pixel[:, 0]] = values[1]
+        return image
+
+    # ------------------------------------------------------------------ state
+    def _state_matches(self, belief: torch.Tensor) -> bool:
+        pooled = self._pooled
+        return (
+            pooled is not None
+            and pooled.shape[0] == belief.shape[0]
+            and pooled.device == belief.device
+            and self._map_shape == tuple(belief.shape[1:])
+        )
+
+    def _refresh(self, belief: torch.Tensor, pose: torch.Tensor) -> None:
+        """Recompute the pixels near each robot of the stored pooled maps."""
+        scale, off_row, off_col = self._geometry(*belief.shape[1:])
+        radius = self.update_radius_cells
+        span = min(self.size, 2 * radius // scale + 2)
+        offset = torch.tensor([off_row, off_col], device=belief.device)
+        cell = torch.floor(pose[:, :2]).to(torch.int64) + offset
+        first = torch.div(cell - radius, scale, rounding_mode="floor")
+        first = first.clamp(0, self.size - span)
+        window = self._pool(belief, first, span)
+        num, layers = window.shape[:2]
+        device = belief.device
+        rows = first[:, :1] + torch.arange(span, device=device)
+        cols = first[:, 1:] + torch.arange(span, device=device)
+        base = torch.arange(num * layers, device=device).view(num, layers, 1, 1) * self.size
+        index = (base + rows[:, None, :, None]) * self.size + cols[:, None, None, :]
+        self._pooled.view(-1).index_copy_(0, index.view(-1), window.reshape(-1))
+
+    def _image(
+        self,
+        tensordict: TensorDictBase,
+        mode: str,
+        reset_td: TensorDictBase | None = None,
+    ) -> TensorDictBase:
+        """Write the image into ``tensordict``; ``mode`` is ``"stateless"``, ``"reset"`` or
+        ``"step"`` (``reset_td`` carries the ``"_reset"`` flags of a reset)."""
+        belief, pose = check_belief_pose(
+            tensordict.get(self.in_keys[0], None),
+            tensordict.get(self.in_keys[1], None),
+            self.in_keys,
+            type(self).__name__,
+        )
+        batch_shape = belief.shape[:-2]
+        flat_belief = belief.reshape(-1, *belief.shape[-2:])
+        flat_pose = pose.reshape(-1, 3)
+        map_shape = tuple(belief.shape[-2:])
+        if mode == "stateless" or self.update_radius_cells is None:
+            pooled = self._full(flat_belief)
+        else:
+            rows = reset_rows(reset_td, batch_shape) if mode == "reset" else None
+            if not self._state_matches(flat_belief):
+                self._pooled, self._map_shape = self._full(flat_belief), map_shape
+            elif mode == "reset":
+                if rows is None:
+                    self._pooled = self._full(flat_belief)
+                elif bool(rows.any()):
+                    index = rows.nonzero().squeeze(1)
+                    self._pooled[index] = self._full(flat_belief[index])
+            else:
+                self._refresh(flat_belief, flat_pose)
+            pooled = self._pooled
+        image = self._render(pooled, flat_pose, map_shape)
+        tensordict.set(self.out_keys[0], image.view(*batch_shape, *image.shape[1:]))
+        return tensordict
+
+    # ------------------------------------------------------------ transform API
+    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return self._image(next_tensordict, "stateless")
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Stateless: render from the tensordict's own ``belief`` and ``pose``."""
+        return self._image(tensordict, "stateless")
+
+    def _reset(
+        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
+    ) -> TensorDictBase:
+        return self._image(tensordict_reset, "reset", tensordict)
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return self._image(next_tensordict, "step")
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        belief_key = self.in_keys[0]
+        if belief_key not in observation_spec.keys(True):
+            raise KeyError(f"{type(self).__name__}: the env has no {belief_key!r} observation")
+        batch_shape = observation_spec.shape
+        high = HEADING if self.encoding == "single" else 2
+        observation_spec[self.out_keys[0]] = Bounded(
+            0,
+            high,
+            (*batch_shape, self.channels, self.size, self.size),
+            dtype=torch.uint8,
+            device=observation_spec[belief_key].device,
+        )
+        return observation_spec
