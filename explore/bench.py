@@ -6,6 +6,11 @@ Figures (one JSON object on stdout, progress on stderr):
   each device, stepping through TorchRL's ``step_and_maybe_reset`` (what a collector calls) with
   uniform random actions; ``reset_ms`` for a full reset and ``partial_reset_ms`` for one row;
   ``state_bytes_per_env`` for the env's own tensors per batch row.
+* ``full_env``: the composed training env of ``configs/env/procedural.yaml`` (CatFrames,
+  GlobalMapTransform and APFRewardTransform on, ``apf.lambda_=1``) at B=256.
+* ``training``: the default ``configs/train.yaml`` loop (collector, prioritized replay,
+  Double DQN updates) for a few batches after warm-up: frames collected per second (collection
+  only), gradient updates per second, and replay bytes per stored transition.
 
 Speed figures are not tests: run this on an otherwise idle machine and report the command.
 """
@@ -14,11 +19,22 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
 
+from explore.agents.dqn import (
+    make_buffer,
+    make_collector,
+    make_explorer,
+    make_loss,
+    make_optimizer,
+    make_q_actor,
+)
+from explore.agents.replay import bytes_per_transition
 from explore.envs import GridExplorerEnv
+from explore.envs.factory import OBSERVATION_KEY, make_env, make_maps
 from explore.maps import procedural_mapset
 
 
@@ -76,6 +92,69 @@ def bench_base_env(maps, batch_sizes, steps: int, device: str) -> dict:
     return results
 
 
+def _train_config(overrides: list[str]):
+    from hydra import compose, initialize_config_dir
+
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
+        return compose(config_name="train", overrides=overrides)
+
+
+def bench_full_env(num: int, steps: int, device: str) -> dict:
+    """Steps/s of the composed training env with every transform on."""
+    cfg = _train_config([f"env.num_envs={num}", "env.apf.lambda_=1.0", f"env.device={device}"])
+    env = make_env(cfg.env, procedural_mapset(64, seed=0), seed=0)
+    seconds = _timed_steps(env, steps)
+    result = {"steps_per_s": round(num / seconds), "step_ms": round(seconds * 1e3, 3)}
+    print(f"full env {device} B={num}: {result}", file=sys.stderr)
+    return result
+
+
+def bench_training(batches: int) -> dict:
+    """Collection frames/s, gradient updates/s and replay bytes/transition at the defaults."""
+    cfg = _train_config([])
+    maps = make_maps(cfg.env, "train")
+    env = make_env(cfg.env, maps, seed=0)
+    actor = make_q_actor(cfg.model, env)
+    explorer, _ = make_explorer(cfg.exploration, actor, env)
+    loss, _ = make_loss(cfg.loss, actor)
+    optimizer = make_optimizer(cfg.optim, loss)
+    shape = tuple(env.observation_spec[OBSERVATION_KEY].shape[-3:])
+    buffer = make_buffer(cfg.buffer, shape, cfg.env.frames)
+    total = cfg.collector.frames_per_batch * (batches + 1)
+    collector = make_collector(cfg.collector, lambda: env, explorer, total, 0)
+    collect_s, frames = 0.0, 0
+    start = time.perf_counter()
+    for i, data in enumerate(collector):
+        if i:  # the first batch warms up
+            collect_s += time.perf_counter() - start
+            frames += data.numel()
+        buffer.extend(data.reshape(-1))
+        start = time.perf_counter()
+    collector.shutdown()
+    update_times = []
+    for _ in range(cfg.updates_per_batch * batches):
+        t0 = time.perf_counter()
+        sample = buffer.sample()
+        loss_td = loss(sample)
+        optimizer.zero_grad()
+        loss_td["loss"].backward()
+        optimizer.step()
+        sample.set("td_error", sample.get("td_error").sqrt())
+        buffer.update_tensordict_priority(sample)
+        update_times.append(time.perf_counter() - t0)
+    stored = buffer.storage.get(torch.arange(len(buffer)))
+    result = {
+        "collect_frames_per_s": round(frames / collect_s),
+        "updates_per_s": round(len(update_times) / sum(update_times), 2),
+        "batch_size": cfg.buffer.batch_size,
+        "replay_bytes_per_transition": round(bytes_per_transition(stored)),
+        "num_envs": cfg.env.num_envs,
+    }
+    print(f"training: {result}", file=sys.stderr)
+    return result
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 16, 256, 1024])
@@ -83,6 +162,8 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--maps", type=int, default=64, help="procedural maps (seed 0)")
     parser.add_argument("--threads", type=int, default=2, help="torch.set_num_threads")
     parser.add_argument("--devices", nargs="+", default=None, help="default: cpu (+cuda)")
+    parser.add_argument("--full-env-batch", type=int, default=256)
+    parser.add_argument("--train-batches", type=int, default=4, help="0 skips the training loop")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     devices = args.devices or ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
@@ -94,7 +175,10 @@ def main(argv: list[str] | None = None) -> dict:
             "torch": torch.__version__,
         },
         "base_env": {d: bench_base_env(maps, args.batch_sizes, args.steps, d) for d in devices},
+        "full_env": {d: bench_full_env(args.full_env_batch, args.steps, d) for d in devices},
     }
+    if args.train_batches:
+        report["training"] = bench_training(args.train_batches)
     print(json.dumps(report, indent=2))
     return report
 
