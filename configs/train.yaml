@@ -12,9 +12,9 @@ defaults:
 
 seed: 0
 threads: 2                  # torch.set_num_threads
-total_frames: 400_000       # env steps collected (all robots)
+total_frames: 600_000       # env steps collected (all robots)
 init_random_frames: 10_000  # uniform random actions before learning starts
-updates_per_batch: 4        # gradient steps per collected batch (replay ratio)
+updates_per_batch: 24       # gradient steps per collected batch of 1024 frames (replay ratio)
 exploration:
   eps_init: 1.0
   eps_end: 0.05
