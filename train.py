@@ -23,6 +23,7 @@ from tqdm import tqdm
 
 from explore.agents.checkpoint import load_checkpoint, save_checkpoint, shape_config
 from explore.agents.dqn import (
+    learn_step,
     linear_schedule,
     make_buffer,
     make_collector,
@@ -127,22 +128,10 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
             figures["train/episode_reward"] = data["next", "episode_reward"][done].mean().item()
         if frames >= cfg.init_random_frames and len(buffer) >= refill:
             for _ in range(cfg.updates_per_batch):
-                sample = buffer.sample()
-                loss_td = loss(sample)
-                optimizer.zero_grad(set_to_none=True)
-                loss_td["loss"].backward()
-                grad_norm = torch.nn.utils.clip_grad_norm_(
-                    loss.parameters(), cfg.loss.max_grad_norm
-                )
-                optimizer.step()
+                step = learn_step(buffer, loss, optimizer, cfg.loss.max_grad_norm)
                 target_updater.step()
-                # DQNLoss writes the squared TD error; Algorithm 1 sets p = |delta|.
-                sample.set("td_error", sample.get("td_error").sqrt())
-                buffer.update_tensordict_priority(sample)
                 updates += 1
-            figures["train/loss"] = loss_td["loss"].item()
-            figures["train/td_error"] = sample.get("td_error").mean().item()
-            figures["train/grad_norm"] = grad_norm.item()
+            figures.update({f"train/{k}": v for k, v in step.items()})
         buffer.sampler.beta = linear_schedule(cfg.buffer.beta_init, 1.0, cfg.total_frames, frames)
         collector.update_policy_weights_()
         elapsed = time.perf_counter() - start

@@ -25,6 +25,7 @@ import torch
 from tensordict import TensorDictBase
 
 from explore.agents.dqn import (
+    learn_step,
     make_buffer,
     make_collector,
     make_explorer,
@@ -135,13 +136,7 @@ def bench_training(batches: int) -> dict:
     update_times = []
     for _ in range(cfg.updates_per_batch * batches):
         t0 = time.perf_counter()
-        sample = buffer.sample()
-        loss_td = loss(sample)
-        optimizer.zero_grad()
-        loss_td["loss"].backward()
-        optimizer.step()
-        sample.set("td_error", sample.get("td_error").sqrt())
-        buffer.update_tensordict_priority(sample)
+        learn_step(buffer, loss, optimizer, cfg.loss.max_grad_norm)
         update_times.append(time.perf_counter() - t0)
     stored = buffer.storage.get(torch.arange(len(buffer)))
     result = {

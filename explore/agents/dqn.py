@@ -115,6 +115,36 @@ def make_optimizer(cfg: DictConfig, loss: DQNLoss) -> torch.optim.Optimizer:
     return torch.optim.Adam(loss.parameters(), lr=cfg.lr, eps=cfg.eps)
 
 
+def learn_step(
+    buffer: TensorDictPrioritizedReplayBuffer,
+    loss: DQNLoss,
+    optimizer: torch.optim.Optimizer,
+    max_grad_norm: float,
+) -> dict[str, float]:
+    """One gradient step of Algorithm 1: sample, Double DQN loss, clipped step, priorities.
+
+    ``DQNLoss`` writes the squared TD error; the priority is ``p = |delta|``, so its square root
+    goes back to the buffer.
+
+    Returns:
+        loss, mean |TD error| and gradient norm of the step.
+    """
+    sample = buffer.sample()
+    loss_td = loss(sample)
+    optimizer.zero_grad(set_to_none=True)
+    loss_td["loss"].backward()
+    grad_norm = torch.nn.utils.clip_grad_norm_(loss.parameters(), max_grad_norm)
+    optimizer.step()
+    td_error = sample.get("td_error").sqrt()
+    sample.set("td_error", td_error)
+    buffer.update_tensordict_priority(sample)
+    return {
+        "loss": loss_td["loss"].item(),
+        "td_error": td_error.mean().item(),
+        "grad_norm": grad_norm.item(),
+    }
+
+
 def linear_schedule(start: float, end: float, duration: int, t: int) -> float:
     """``start`` -> ``end`` linearly over ``duration`` steps, then ``end`` (CleanRL style)."""
     return end + (start - end) * max(0.0, 1.0 - t / max(duration, 1))
