@@ -60,7 +60,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     loss, target_updater = make_loss(cfg.loss, actor)
     optimizer = make_optimizer(cfg.optim, loss)
     observation_shape = tuple(probe.observation_spec[OBSERVATION_KEY].shape[-3:])
-    buffer = make_buffer(cfg.buffer, observation_shape, cfg.env.frames)
+    buffer = make_buffer(cfg.buffer, observation_shape, cfg.env.frames, cfg.loss.n_steps)
 
     frames, updates = 0, 0
     if cfg.resume is not None:
@@ -72,7 +72,13 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         torch.set_rng_state(state["rng"])
     init_random = cfg.init_random_frames if frames == 0 else 0
     collector = make_collector(
-        cfg.collector, env_fn, explorer, cfg.total_frames - frames, init_random
+        cfg.collector,
+        env_fn,
+        explorer,
+        cfg.total_frames - frames,
+        init_random,
+        n_steps=cfg.loss.n_steps,
+        gamma=cfg.loss.gamma,
     )
     eval_env = make_env(
         eval_env_config(cfg),

@@ -69,6 +69,8 @@ def train_config_problems(cfg: DictConfig) -> list[str]:
             problems.append(f"buffer.{key}={cfg.buffer[key]} must be in [0, 1]")
     if not 0 < cfg.loss.gamma <= 1:
         problems.append(f"loss.gamma={cfg.loss.gamma} must be in (0, 1]")
+    if cfg.loss.n_steps < 1:
+        problems.append(f"loss.n_steps={cfg.loss.n_steps} must be >= 1")
     if cfg.loss.target_update not in ("hard", "soft"):
         problems.append(f"loss.target_update={cfg.loss.target_update!r} must be hard or soft")
     for key in ("eps_init", "eps_end"):

@@ -12,6 +12,7 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 from torchrl.collectors import Collector
+from torchrl.data.postprocs import MultiStep
 
 from explore.agents.checkpoint import load_checkpoint, save_checkpoint, shape_config
 from explore.agents.dqn import make_buffer, make_collector, make_explorer, make_q_actor
@@ -53,6 +54,16 @@ def test_compact_transitions_rebuild_both_observations_exactly(collected):
     assert torch.equal(rebuilt["next", OBSERVATION_KEY], collected["next", OBSERVATION_KEY])
     for key in ["action", ("next", "reward"), ("next", "done"), ("next", "terminated")]:
         assert torch.equal(rebuilt[key], collected[key])
+
+
+def test_n_step_transitions_keep_their_full_next_observation(collected):
+    batched = collected.reshape(8, -1)
+    n_step = MultiStep(gamma=0.9, n_steps=3)(batched.clone()).reshape(-1)
+    transform = CompactTransitions(tuple(collected[OBSERVATION_KEY].shape[-3:]), shifted_next=False)
+    rebuilt = transform(transform.inv(n_step.clone()))
+    assert torch.equal(rebuilt["next", OBSERVATION_KEY], n_step["next", OBSERVATION_KEY])
+    assert torch.equal(rebuilt["steps_to_next_obs"], n_step["steps_to_next_obs"])
+    assert not torch.equal(n_step["next", OBSERVATION_KEY], collected["next", OBSERVATION_KEY])
 
 
 def test_a_stored_transition_takes_at_most_10_kb(collected):
@@ -127,7 +138,10 @@ def test_smoke_training_runs_then_resumes_from_its_checkpoint(tmp_path):
     state = torch.load(tmp_path / "last.pt", weights_only=True)
     assert state["frames"] == cfg.total_frames and state["updates"] > 0
     resumed = smoke_config(
-        f"checkpoint.dir={tmp_path}", f"resume={tmp_path / 'last.pt'}", "total_frames=2560"
+        f"checkpoint.dir={tmp_path}",
+        f"resume={tmp_path / 'last.pt'}",
+        "total_frames=2560",
+        "loss.n_steps=3",  # a checkpoint does not fix the return horizon
     )
     _run_train(resumed, tmp_path)
     state = torch.load(tmp_path / "last.pt", weights_only=True)

@@ -1,5 +1,6 @@
 # DQNLoss(double_dqn=True, delay_value=True)
 gamma: 0.99
+n_steps: 1                  # n-step returns (MultiStep postproc) when > 1
 loss_function: l2
 target_update: hard         # hard | soft
 hard_update_interval: 1000  # gradient steps between target copies (hard)

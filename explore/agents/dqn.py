@@ -13,6 +13,7 @@ from omegaconf import DictConfig
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import LazyTensorStorage, TensorDictPrioritizedReplayBuffer
+from torchrl.data.postprocs import MultiStep
 from torchrl.envs import EnvBase
 from torchrl.modules import EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
@@ -64,15 +65,20 @@ def make_loss(cfg: DictConfig, actor: QValueActor) -> tuple[DQNLoss, HardUpdate 
     return loss, updater
 
 
-def make_buffer(cfg: DictConfig, observation_shape: tuple[int, int, int], num_frames: int):
+def make_buffer(
+    cfg: DictConfig, observation_shape: tuple[int, int, int], num_frames: int, n_steps: int = 1
+):
     """Proportional prioritized replay (alpha, beta) over bit-packed transitions."""
+    transform = CompactTransitions(
+        observation_shape, num_frames=num_frames, shifted_next=n_steps == 1
+    )
     return TensorDictPrioritizedReplayBuffer(
         alpha=cfg.alpha,
         beta=cfg.beta_init,
         priority_key="td_error",
         storage=LazyTensorStorage(cfg.capacity),
         batch_size=cfg.batch_size,
-        transform=CompactTransitions(observation_shape, num_frames=num_frames),
+        transform=transform,
     )
 
 
@@ -82,11 +88,16 @@ def make_collector(
     policy: TensorDictSequential,
     total_frames: int,
     init_random_frames: int,
+    n_steps: int = 1,
+    gamma: float = 0.99,
 ):
     """The collector ``cfg.backend`` names: ``sync`` (one process, the batched env),
     ``multi`` (``cfg.num_workers`` processes, ``MultiSyncCollector``) or ``ray``
-    (``Collector(backend="ray")``, needs the ``ray`` extra)."""
+    (``Collector(backend="ray")``, needs the ``ray`` extra). With ``n_steps > 1`` batches are
+    post-processed into n-step transitions (``MultiStep``: discounted n-step rewards, the next
+    observation ``n`` steps ahead, ``steps_to_next_obs`` for the loss's ``gamma ** n``)."""
     common = dict(
+        postproc=MultiStep(gamma=gamma, n_steps=n_steps) if n_steps > 1 else None,
         frames_per_batch=cfg.frames_per_batch,
         total_frames=total_frames,
         init_random_frames=init_random_frames,

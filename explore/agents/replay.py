@@ -10,13 +10,23 @@ the current stack bit-packed and, of the next observation, only what is new in i
 frame and its global channels -- because with 1-step targets the next stack's other frames are
 the current stack's last ``F - 1`` frames. On ``sample`` (its ``forward``) it rebuilds both
 observations exactly. Everything else but action, reward and done flags is dropped.
+
+At the default preset that is 9,238 bytes per transition (``python -m explore.bench``). With
+n-step returns (``shifted_next=False``) the next observation lies ``n`` steps ahead and is stored
+in full (packed), about 12 KB.
 """
 
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs.transforms import Transform
 
-_KEPT = ("action", ("next", "reward"), ("next", "done"), ("next", "terminated"))
+_KEPT = (
+    "action",
+    "steps_to_next_obs",  # n-step returns (torchrl.data.postprocs.MultiStep)
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+)
 
 
 def pack_bits(values: torch.Tensor, bits: int) -> torch.Tensor:
@@ -52,6 +62,8 @@ class CompactTransitions(Transform):
             step); the remaining channels are stored in full for both observations.
         frame_bits: bits per frame pixel (2 for belief values 0-2).
         global_bits: bits per pixel of the other channels.
+        shifted_next: the next stack is the current one shifted by a frame (1-step
+            transitions); False stores the next stack in full (n-step transitions).
     """
 
     def __init__(
@@ -61,6 +73,7 @@ class CompactTransitions(Transform):
         num_frames: int = 4,
         frame_bits: int = 2,
         global_bits: int = 4,
+        shifted_next: bool = True,
     ) -> None:
         super().__init__(in_keys=[], out_keys=[])
         if not 0 < num_frames <= observation_shape[0]:
@@ -70,6 +83,7 @@ class CompactTransitions(Transform):
         self.num_frames = num_frames
         self.frame_bits = frame_bits
         self.global_bits = global_bits
+        self.shifted_next = shifted_next
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Called by ``ReplayBuffer.extend``: ``[N]`` transitions -> their packed form."""
@@ -92,8 +106,8 @@ class CompactTransitions(Transform):
         packed.set(
             "global", pack_bits(obs[..., frames:, :, :].reshape(*shape, -1), self.global_bits)
         )
-        newest = next_obs[..., frames - 1, :, :].reshape(*shape, -1)
-        packed.set(("next", "frame"), pack_bits(newest, self.frame_bits))
+        next_frames = next_obs[..., frames - 1 if self.shifted_next else 0 : frames, :, :]
+        packed.set(("next", "frame"), pack_bits(next_frames.reshape(*shape, -1), self.frame_bits))
         packed.set(
             ("next", "global"),
             pack_bits(next_obs[..., frames:, :, :].reshape(*shape, -1), self.global_bits),
@@ -109,15 +123,17 @@ class CompactTransitions(Transform):
         stack = stack.reshape(*shape, frames, height, width)
         glob = unpack_bits(tensordict.get("global"), self.global_bits)
         glob = glob.reshape(*shape, channels - frames, height, width)
-        newest = unpack_bits(tensordict.get(("next", "frame")), self.frame_bits)
-        newest = newest.reshape(*shape, 1, height, width)
+        next_frames = unpack_bits(tensordict.get(("next", "frame")), self.frame_bits)
+        next_frames = next_frames.reshape(*shape, -1, height, width)
+        if self.shifted_next:
+            next_frames = torch.cat([stack[..., 1:, :, :], next_frames], dim=-3)
         next_glob = unpack_bits(tensordict.get(("next", "global")), self.global_bits)
         next_glob = next_glob.reshape(*shape, channels - frames, height, width)
         out = tensordict.exclude("frames", "global", ("next", "frame"), ("next", "global"))
         out.set(self.observation_key, torch.cat([stack, glob], dim=-3))
         out.set(
             ("next", self.observation_key),
-            torch.cat([stack[..., 1:, :, :], newest, next_glob], dim=-3),
+            torch.cat([next_frames, next_glob], dim=-3),
         )
         return out
 
