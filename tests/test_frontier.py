@@ -9,6 +9,10 @@ from explore.contract import FREE, OCCUPIED, UNKNOWN
 from explore.envs import GridExplorerEnv
 from explore.maps.procedural import procedural_mapset
 from explore.sim.frontier import (
+    CODE_FREE,
+    CODE_FRONTIER,
+    CODE_OCCUPIED,
+    CODE_OTHER,
     FrontierTracker,
     closest_cluster,
     frontier_clusters,
@@ -16,6 +20,7 @@ from explore.sim.frontier import (
     full_block_stats,
     label_components,
     update_radius_for,
+    word_window,
 )
 from explore.sim.params import SimParams
 
@@ -118,11 +123,13 @@ def test_labelling_empty_grids():
     assert flat.numel() == 0 and root.numel() == 0
 
 
-@pytest.mark.parametrize("block", [1, 4])
-def test_incremental_frontier_state_equals_full_recomputation_after_env_steps(block):
+@pytest.mark.parametrize("block, connectivity", [(1, 4), (4, 4), (8, 4), (8, 8)])
+def test_incremental_frontier_state_equals_full_recomputation_after_env_steps(block, connectivity):
     params = SimParams()
     env = GridExplorerEnv(procedural_mapset(3, seed=5), batch_size=3, params=params, seed=3)
-    tracker = FrontierTracker(block=block, update_radius_cells=update_radius_for(params))
+    tracker = FrontierTracker(
+        block=block, connectivity=connectivity, update_radius_cells=update_radius_for(params)
+    )
     td = env.reset()
     tracker.reset(td["belief"])
     generator = torch.Generator().manual_seed(0)
@@ -130,7 +137,7 @@ def test_incremental_frontier_state_equals_full_recomputation_after_env_steps(bl
         td["action"] = torch.randint(0, 3, (3,), generator=generator)
         td = env.step(td)["next"]
         tracker.update(td["belief"], td["pose"][:, :2])
-    full = full_block_stats(frontier_mask(td["belief"]), block)
+    full = full_block_stats(frontier_mask(td["belief"], connectivity), block)
     torch.testing.assert_close(tracker.stats, full)
     assert tracker.stats[..., 0].sum() > 0
 
@@ -143,3 +150,25 @@ def test_tracker_reset_recomputes_only_flagged_rows():
     changed[1] = FREE
     tracker.reset(changed, torch.tensor([False, True, False]))
     torch.testing.assert_close(tracker.stats, full_block_stats(frontier_mask(changed), 4))
+
+
+def test_word_window_codes_match_cell_values_and_frontier():
+    belief = random_beliefs((3, 96, 96), seed=6)
+    belief[0, 40:50, 40:50] = 200  # values outside the contract are flagged, not guessed
+    cell = torch.tensor([[48, 48], [5, 90], [90, 3]])
+    for connectivity in (4, 8):
+        window = word_window(belief, cell, 20, connectivity)
+        codes = window.codes.view(torch.uint8)
+        frontier = frontier_mask(belief, connectivity)
+        for n in range(3):
+            for i in range(codes.shape[1]):
+                r = int(window.row0[n]) + i
+                cols = slice(int(window.col0[n]), int(window.col0[n]) + codes.shape[2])
+                value, got = belief[n, r, cols], codes[n, i]
+                assert torch.equal(got & CODE_FREE > 0, value == FREE)
+                assert torch.equal(got & CODE_OCCUPIED > 0, value == OCCUPIED)
+                assert torch.equal(got & CODE_OTHER > 0, value > OCCUPIED)
+                near = (abs(r - int(cell[n, 0])) <= 20) & (
+                    (torch.arange(cols.start, cols.stop) - cell[n, 1]).abs() <= 20
+                )
+                assert torch.equal((got & CODE_FRONTIER > 0)[near], frontier[n, r, cols][near])

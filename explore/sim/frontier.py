@@ -23,12 +23,14 @@ statistics and refreshes only a window around each robot after a step.
 """
 
 import math
+import sys
+import weakref
 from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 
-from explore.contract import FREE, UNKNOWN
+from explore.contract import FREE, OCCUPIED, UNKNOWN
 from explore.sim.params import SimParams
 
 OUTSIDE = 255
@@ -218,7 +220,10 @@ def label_components(occupied: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor
     neighbours = torch.where(padded[pos] == query, pos, own[:, None]).T.contiguous()  # [8, K]
     label = own
     while True:
-        low = torch.minimum(label[neighbours].amin(0), label)
+        # a chain of elementwise minima: amin over the short leading dim is far slower on CPU
+        low = label
+        for near in label[neighbours].unbind(0):
+            low = torch.minimum(low, near)
         hooked = label.scatter_reduce(0, label, low, "amin")
         hooked = torch.minimum(hooked, low)
         while True:
@@ -360,12 +365,16 @@ class FrontierTracker:
             index = rows.nonzero().squeeze(1)
             self.stats[index] = self._full(belief[index])
 
-    def update(self, belief: torch.Tensor, position: torch.Tensor) -> None:
+    def update(
+        self, belief: torch.Tensor, position: torch.Tensor, source: torch.Tensor | None = None
+    ) -> None:
         """Refresh the blocks near each robot.
 
         Args:
             belief: ``[N, H, W]`` uint8 beliefs after the step.
             position: ``[N, 2]`` float ``(row, col)`` in cells, robots after the step.
+            source: the belief tensor as its tensordict holds it, to share the
+                :func:`word_window` of this step with other users (default ``belief``).
         """
         radius = self.update_radius_cells
         if radius is None or not self.matches(belief):
@@ -373,6 +382,18 @@ class FrontierTracker:
             return
         num, rows_b, cols_b, _ = self.stats.shape
         block = self.block
+        if block == 8 and word_window_applies(belief, radius + 8):
+            cell = torch.floor(position).to(torch.int64)
+            window = word_window(belief, cell, radius + 8, self.connectivity, source)
+            limit = torch.tensor([rows_b - 1, cols_b - 1], device=belief.device)
+            first = torch.div(cell - radius, 8, rounding_mode="floor").clamp(min=0)
+            last = torch.minimum(torch.div(cell + radius, 8, rounding_mode="floor"), limit)
+            span = min(max(rows_b, cols_b), 2 * radius // 8 + 2)
+            stats, blocks = word_block_stats(window, first, last, span, belief.shape[1])
+            base = torch.arange(num, device=belief.device)[:, None, None] * rows_b
+            index = (base + blocks[:, 0, :, None]) * cols_b + blocks[:, 1, None, :]
+            self.stats.view(-1, 3).index_copy_(0, index.view(-1), stats.view(-1, 3))
+            return
         span = (min(rows_b, 2 * radius // block + 2), min(cols_b, 2 * radius // block + 2))
         cell = torch.floor(position).to(torch.int64)
         first = torch.div(cell - radius, block, rounding_mode="floor")
@@ -395,3 +416,187 @@ class FrontierTracker:
         if self.stats is None:
             raise RuntimeError("FrontierTracker.clusters called before reset or update")
         return clusters_from_stats(self.stats, min_size)
+
+
+# ------------------------------------------------------------------ shared word windows
+# Cells are bytes, so a little-endian int64 word holds 8 neighbouring cells of a row (byte k is
+# column 8 w + k). The frontier test then runs on whole words ("SWAR"), 8 cells per operation.
+_LANES = 0x0101010101010101
+_LOW7 = 0x7F7F7F7F7F7F7F7F
+_COLUMN_WEIGHTS = 0x0001020304050607  # (word * this) >> 56 sums k * byte_k over 0/1 bytes
+CODE_FREE, CODE_OCCUPIED, CODE_FRONTIER, CODE_OTHER = 1, 2, 4, 8
+"""Bits of each cell byte of :class:`WordWindow` ``codes`` (``CODE_OTHER``: a value that is
+neither ``UNKNOWN``, ``FREE`` nor ``OCCUPIED``)."""
+
+
+def _bytes_equal(words: torch.Tensor, value: int, out: torch.Tensor | None = None) -> torch.Tensor:
+    """1 in the low bit of every byte of ``words`` that equals ``value``, 0 elsewhere (exact).
+
+    In place on ``out`` where given (fresh full-window tensors cost page faults on CPU)."""
+    if out is None:
+        out = torch.empty_like(words)
+    if value:
+        torch.bitwise_xor(words, _LANES * value, out=out)
+        high = out & _LOW7
+        high += _LOW7
+        high |= out  # high bit of a byte set iff the byte is nonzero
+    else:
+        high = torch.bitwise_and(words, _LOW7, out=out)
+        high += _LOW7
+        high |= words
+    torch.bitwise_not(high, out=out)
+    out >>= 7
+    out &= _LANES
+    return out
+
+
+@dataclass(frozen=True)
+class WordWindow:
+    """Per-cell codes of one window per belief, 8 cells per int64 word.
+
+    Attributes:
+        codes: ``[N, h, w]`` int64; each byte is one cell, ``CODE_*`` bits.
+        row0: ``[N]`` int64 map row of window row 0.
+        col0: ``[N]`` int64 map column of window byte 0 (a multiple of 8).
+        reach: the window is exact for every cell within ``reach`` (Chebyshev) of the robot's
+            cell that lies on the map.
+    """
+
+    codes: torch.Tensor
+    row0: torch.Tensor
+    col0: torch.Tensor
+    reach: int
+
+
+def word_window_applies(belief: torch.Tensor, reach: int) -> bool:
+    """Whether :func:`word_window` can serve ``[N, H, W]`` uint8 beliefs for this reach."""
+    height, width = belief.shape[-2:]
+    return (
+        sys.byteorder == "little"
+        and belief.is_contiguous()
+        and width % 8 == 0
+        and height >= 2 * reach + 3
+        and width >= 8 * -(-(2 * reach + 10) // 8)
+    )
+
+
+def _word_window(
+    belief: torch.Tensor, cell: torch.Tensor, reach: int, connectivity: int
+) -> WordWindow:
+    num, height, width = belief.shape
+    device = belief.device
+    rows, words = 2 * reach + 3, -(-(2 * reach + 10) // 8)
+    row0 = (cell[:, 0] - reach - 1).clamp(0, height - rows)
+    word0 = torch.div(cell[:, 1] - reach - 1, 8, rounding_mode="floor").clamp(0, width // 8 - words)
+    flat = belief.view(torch.int64)  # [N, H, W / 8]
+    stride = flat.stride()
+    view = flat.as_strided(
+        (num, height - rows + 1, width // 8 - words + 1, rows, words),
+        (stride[0], stride[1], 1, stride[1], 1),
+    )
+    x = view[torch.arange(num, device=device), row0, word0]  # [N, rows, words]
+    unknown = _bytes_equal(x, UNKNOWN)
+    # neighbours across a window edge read 0: exact at the map's edges, ignored elsewhere
+    near = unknown << 8  # left neighbours
+    near[..., 1:] |= unknown[..., :-1] >> 56
+    right = unknown >> 8
+    right[..., :-1] |= unknown[..., 1:] << 56
+    near |= right
+    if connectivity == 8:
+        vertical = right.bitwise_or_(unknown).bitwise_or_(near)
+    else:
+        vertical = unknown
+    near[:, 1:] |= vertical[:, :-1]
+    near[:, :-1] |= vertical[:, 1:]
+    free = _bytes_equal(x, FREE, out=right if connectivity == 4 else None)
+    near &= free  # frontier
+    occupied = _bytes_equal(x, OCCUPIED)
+    # CODE_OTHER: neither unknown, free nor occupied (x is no longer needed)
+    codes = torch.bitwise_or(unknown, free, out=x)
+    codes |= occupied
+    codes ^= _LANES
+    codes <<= 3
+    codes |= free
+    occupied <<= 1
+    codes |= occupied
+    near <<= 2
+    codes |= near
+    return WordWindow(codes, row0, word0 * 8, reach)
+
+
+_shared: dict = {}
+
+
+def word_window(
+    belief: torch.Tensor,
+    cell: torch.Tensor,
+    reach: int,
+    connectivity: int = 4,
+    source: torch.Tensor | None = None,
+) -> WordWindow:
+    """Cell codes (free, occupied, frontier) around each robot, exact within ``reach``.
+
+    The last result is kept, keyed on ``source`` (the belief tensor as the tensordict holds it;
+    default ``belief``) by identity and version, the cells, reach and connectivity, so the
+    transforms of one env step compute it once. Needs :func:`word_window_applies`.
+
+    Args:
+        belief: ``[N, H, W]`` uint8.
+        cell: ``[N, 2]`` int64 robot cells ``(row, col)``.
+        reach: half-side in cells of the square that must be exact.
+    """
+    source = belief if source is None else source
+    key = (reach, connectivity, source._version, tuple(belief.shape), belief.device)
+    ref = _shared.get("source")
+    if (
+        ref is not None
+        and ref() is source
+        and _shared["key"] == key
+        and torch.equal(_shared["cell"], cell)
+    ):
+        return _shared["window"]
+    window = _word_window(belief, cell, reach, connectivity)
+    _shared.update(source=weakref.ref(source), key=key, cell=cell.clone(), window=window)
+    return window
+
+
+def word_block_stats(
+    window: WordWindow, first: torch.Tensor, last: torch.Tensor, span: int, height: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`block_stats` of 8 x 8 blocks read from a :class:`WordWindow`.
+
+    Args:
+        first, last: ``[N, 2]`` int64 first and last block ``(row, col)`` wanted; block ``first
+            + k`` for ``k < span``, repeating ``last`` past it.
+        height: map rows (a partial last block row counts the map's cells only).
+
+    Returns:
+        stats ``[N, span, span, 3]`` float32 and the blocks ``[N, 2, span]`` int64 they are of.
+    """
+    codes = window.codes
+    num, rows, words = codes.shape
+    device = codes.device
+    steps = torch.arange(span, device=device)
+    blocks = torch.minimum(first[..., None] + steps, last[..., None])  # [N, 2, span]
+    map_row = blocks[:, 0, :, None] * 8 + torch.arange(8, device=device)  # [N, span, 8]
+    local_row = (map_row - window.row0[:, None, None]).clamp(0, rows - 1).view(num, -1, 1)
+    word = (blocks[:, 1] - window.col0[:, None] // 8).clamp(0, words - 1)  # [N, span]
+    picked = codes.gather(1, local_row.expand(-1, -1, words))  # [N, span * 8, words]
+    picked = picked.gather(2, word[:, None, :].expand(-1, span * 8, -1))  # one word per block
+    frontier = (picked >> 2) & _LANES
+    frontier *= (map_row < height).view(num, -1, 1)
+    count = ((frontier * _LANES) >> 56).view(num, span, 8, span)  # wraps: sums the 0/1 bytes
+    col_sum = ((frontier * _COLUMN_WEIGHTS) >> 56).view(num, span, 8, span)
+    cells = count.sum(2)  # [N, span, span]
+    row_sum = (count * map_row.view(num, span, 8, 1)).sum(2)
+    col_sum = col_sum.sum(2) + cells * (blocks[:, 1, None, :] * 8)
+    cells_f = cells.to(torch.float32)
+    stats = torch.stack(
+        [
+            cells_f,
+            row_sum.to(torch.float32) + 0.5 * cells_f,
+            col_sum.to(torch.float32) + 0.5 * cells_f,
+        ],
+        dim=-1,
+    )
+    return stats, blocks

@@ -267,7 +267,7 @@ class APFRewardTransform(Transform):
             return self._step_stateless(tensordict, next_tensordict)
         action = self._action(tensordict, batch_shape)
         self._add(next_tensordict, self._shaping(cached, self._found, action), batch_shape)
-        self._tracker.update(flat_belief, flat_pose[:, :2])
+        self._tracker.update(flat_belief, flat_pose[:, :2], belief)
         self._delta, self._found = self._deltas(flat_belief, flat_pose, self._tracker)
         return next_tensordict
 

@@ -39,7 +39,16 @@ from torchrl.data import Bounded, Composite
 from torchrl.envs import Transform
 
 from explore.contract import BELIEF_KEY, FREE, OCCUPIED, POSE_KEY
-from explore.sim.frontier import OUTSIDE, window_frontier
+from explore.sim.frontier import (
+    CODE_FREE,
+    CODE_FRONTIER,
+    CODE_OCCUPIED,
+    CODE_OTHER,
+    OUTSIDE,
+    window_frontier,
+    word_window,
+    word_window_applies,
+)
 
 FRONTIER = 3
 ROBOT = 4
@@ -196,6 +205,68 @@ class GlobalMapTransform(Transform):
             and self._map_shape == tuple(belief.shape[1:])
         )
 
+    def _refresh_words(
+        self, belief: torch.Tensor, pose: torch.Tensor, source: torch.Tensor
+    ) -> bool:
+        """:meth:`_refresh` from the shared :func:`~explore.sim.frontier.word_window`; only the
+        pixels that meet the square are rewritten. False (nothing done) where it cannot serve."""
+        height, width = belief.shape[1:]
+        scale, off_row, off_col = self._geometry(height, width)
+        radius = self.update_radius_cells
+        reach = radius + max(8, scale)
+        if not word_window_applies(belief, reach):
+            return False
+        num, size, device = belief.shape[0], self.size, belief.device
+        cell = torch.floor(pose[:, :2]).to(torch.int64)
+        window = word_window(belief, cell, reach, self.connectivity, source)
+        codes = window.codes
+        _, win_rows, win_words = codes.shape
+        span = min(size, 2 * radius // scale + 2)
+        offset = torch.tensor([off_row, off_col], device=device)
+        first = torch.div(cell + offset - radius, scale, rounding_mode="floor")
+        first = first.clamp(0, size - span)
+        pixel = first[..., None] + torch.arange(span, device=device)  # [N, 2, span]
+        low = pixel * scale - offset[:, None]  # first map cell of each pixel row / column
+        meets = (low + scale > (cell - radius)[..., None]) & (low <= (cell + radius)[..., None])
+        inner = torch.arange(scale, device=device)
+        # rows: OR the words of each pixel's cell rows (off-map rows read 0)
+        map_row = low[:, 0, :, None] + inner  # [N, span, scale]
+        local = (map_row - window.row0[:, None, None]).clamp(0, win_rows - 1)
+        picked = codes.gather(1, local.view(num, -1, 1).expand(-1, -1, win_words))
+        picked = picked.view(num, span, scale, win_words)
+        picked = picked * ((map_row >= 0) & (map_row < height))[..., None]
+        pooled = picked[:, :, 0].clone()
+        for i in range(1, scale):
+            pooled |= picked[:, :, i]
+        # columns: the same on the bytes of the pooled rows
+        cells = pooled.view(torch.uint8)  # [N, span, 8 * words]
+        map_col = low[:, 1, :, None] + inner  # [N, span, scale]
+        local = (map_col - window.col0[:, None, None]).clamp(0, cells.shape[2] - 1)
+        picked = cells.gather(2, local.view(num, 1, -1).expand(-1, span, -1))
+        in_map = ((map_col >= 0) & (map_col < width)).view(num, 1, -1)
+        picked = (picked * in_map).view(num, span, span, scale)
+        bits = picked[..., 0].clone()
+        for i in range(1, scale):
+            bits |= picked[..., i]
+        if self.encoding == "single":
+            if bool((bits & CODE_OTHER).any()):
+                return False  # cells outside the contract's values: the exact slow path
+            lut = torch.tensor([0, 1, 2, 2, 3, 3, 3, 3], dtype=torch.uint8, device=device)
+            window_px = lut[(bits & 7).long()][:, None]
+        else:
+            window_px = torch.stack(
+                [bits & CODE_OCCUPIED, bits & CODE_FRONTIER, bits & CODE_FREE], dim=1
+            ).clamp_(max=1)
+        layers = window_px.shape[1]
+        base = torch.arange(num * layers, device=device).view(num, layers, 1, 1) * size
+        rows, cols = pixel[:, None, 0, :, None], pixel[:, None, 1, None, :]
+        index = ((base + rows) * size + cols).view(-1)
+        keep = (meets[:, None, 0, :, None] & meets[:, None, 1, None, :]).expand_as(window_px)
+        flat = self._pooled.view(-1)
+        values = torch.where(keep.reshape(-1), window_px.reshape(-1), flat[index])
+        flat.index_copy_(0, index, values)
+        return True
+
     def _refresh(self, belief: torch.Tensor, pose: torch.Tensor) -> None:
         """Recompute the pixels near each robot of the stored pooled maps."""
         scale, off_row, off_col = self._geometry(*belief.shape[1:])
@@ -244,7 +315,7 @@ class GlobalMapTransform(Transform):
                 elif bool(rows.any()):
                     index = rows.nonzero().squeeze(1)
                     self._pooled[index] = self._full(flat_belief[index])
-            else:
+            elif not self._refresh_words(flat_belief, flat_pose, belief):
                 self._refresh(flat_belief, flat_pose)
             pooled = self._pooled
         image = self._render(pooled, flat_pose, map_shape)
