@@ -10,7 +10,6 @@ gradient step, write |TD error| back as priorities, update the target, anneal ep
 evaluate greedily on held-out maps, checkpoint. Components come from ``explore.agents.dqn``.
 """
 
-import math
 import time
 from pathlib import Path
 
@@ -129,35 +128,36 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         greedy.step(batch)
         buffer.extend(data.reshape(-1))
         done = data["next", "done"].squeeze(-1)
+        fresh = {}  # what this batch measured; logged now, shown on the bar until replaced
         if done.any():
-            figures["train/episode_coverage"] = data["next", "coverage"][done].mean().item()
-            figures["train/episode_reward"] = data["next", "episode_reward"][done].mean().item()
+            fresh["train/episode_coverage"] = data["next", "coverage"][done].mean().item()
+            fresh["train/episode_reward"] = data["next", "episode_reward"][done].mean().item()
         if frames >= cfg.init_random_frames and len(buffer) >= refill:
             for _ in range(cfg.updates_per_batch):
                 step = learn_step(buffer, loss, optimizer, cfg.loss.max_grad_norm)
                 target_updater.step()
                 updates += 1
-            figures.update({f"train/{k}": v for k, v in step.items()})
+            fresh.update({f"train/{k}": v for k, v in step.items()})
         buffer.sampler.beta = linear_schedule(cfg.buffer.beta_init, 1.0, cfg.total_frames, frames)
         collector.update_policy_weights_()
         elapsed = time.perf_counter() - start
-        figures.update(
+        fresh.update(
             {
                 "train/epsilon": greedy.eps.item(),
                 "train/beta": buffer.sampler.beta,
                 "train/frames_per_s": (frames - start_frames) / max(elapsed, 1e-9),
-                "train/updates": updates,
+                "train/updates": float(updates),
             }
         )
         if frames >= next_eval:
-            figures["eval/coverage_200"] = evaluate()
+            fresh["eval/coverage_200"] = evaluate()
             next_eval += cfg.eval.interval_frames
         if frames >= next_checkpoint:
             checkpoint("last.pt")
             next_checkpoint += cfg.checkpoint.interval_frames
-        for name, value in figures.items():
-            if isinstance(value, float) and not math.isnan(value):
-                logger.log_scalar(name, value, step=frames)
+        for name, value in fresh.items():
+            logger.log_scalar(name, value, step=frames)
+        figures.update(fresh)
         bar.set_postfix(
             fps=f"{figures['train/frames_per_s']:.0f}",
             cov=f"{figures.get('train/episode_coverage', float('nan')):.2f}",
@@ -166,8 +166,9 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         )
     bar.close()
     collector.shutdown()
-    figures["eval/coverage_200"] = evaluate()
-    logger.log_scalar("eval/coverage_200", figures["eval/coverage_200"], step=frames)
+    if next_eval - cfg.eval.interval_frames < frames:  # not evaluated at the last batch
+        figures["eval/coverage_200"] = evaluate()
+        logger.log_scalar("eval/coverage_200", figures["eval/coverage_200"], step=frames)
     path = checkpoint("last.pt")
     figures["wall_time_s"] = time.perf_counter() - start
     print(

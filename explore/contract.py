@@ -18,7 +18,13 @@ Keys written by :class:`explore.envs.GridExplorerEnv` and read by the transforms
 * ``local_map``: ``[*B, 1, 64, 64]`` uint8 egocentric crop of the belief, robot at cell (32, 32),
   facing up (towards crop row 0);
 * ``coverage``: ``[*B, 1]`` float32 known free cells / free cells of the start's free component;
-* ``collided``: ``[*B, 1]`` bool, the last forward move was blocked.
+* ``collided``: ``[*B, 1]`` bool, the last forward move was blocked;
+* ``map_index``: ``[*B, 1]`` int64, which map of the env's MapSet the row explores.
+
+Reset requests (state keys, so they pass through ``TransformedEnv``): ``start_map`` and
+``start_seed``, ``[*B, 1]`` int64, choose the map and the start of the rows being reset; the
+start pose is a pure function of (map, seed). ``-1`` (what every reset writes back) means "draw
+at random", so requests never leak into later automatic resets.
 """
 
 from typing import Final
@@ -33,6 +39,7 @@ LOCAL_MAP_KEY: Final = "local_map"
 COVERAGE_KEY: Final = "coverage"
 COLLIDED_KEY: Final = "collided"
 MAP_INDEX_KEY: Final = "map_index"
+START_MAP_KEY: Final = "start_map"
 START_SEED_KEY: Final = "start_seed"
 
 FORWARD: Final = 0

@@ -97,7 +97,7 @@ def slit_maps() -> MapSet:
 def reset_with(env: GridExplorerEnv, map_index, start_seed):
     batch = env.batch_size[0]
     choice = {
-        "map_index": torch.as_tensor(map_index, dtype=torch.int64).reshape(batch, 1),
+        "start_map": torch.as_tensor(map_index, dtype=torch.int64).reshape(batch, 1),
         "start_seed": torch.as_tensor(start_seed, dtype=torch.int64).reshape(batch, 1),
     }
     return env.reset(TensorDict(choice, batch_size=[batch]))

@@ -32,7 +32,7 @@ def choose(env: GridExplorerEnv, map_index, start_seed, reset=None) -> TensorDic
     """A reset tensordict that picks each row's map and start seed."""
     batch = env.batch_size[0]
     out = {
-        "map_index": torch.as_tensor(map_index, dtype=torch.int64).reshape(batch, 1),
+        "start_map": torch.as_tensor(map_index, dtype=torch.int64).reshape(batch, 1),
         "start_seed": torch.as_tensor(start_seed, dtype=torch.int64).reshape(batch, 1),
     }
     if reset is not None:
@@ -206,9 +206,7 @@ def test_partial_reset_keeps_other_rows_and_restarts_the_flagged_ones(maps: MapS
     keep = ~mask
     request = td.clone()  # TorchRL's partial reset: the current data plus the "_reset" flags
     request["_reset"] = mask[:, None]
-    request["map_index"] = torch.where(
-        mask[:, None], torch.tensor([[4], [4], [5], [5]]), td["map_index"]
-    )
+    request["start_map"] = torch.where(mask[:, None], torch.tensor([[4], [4], [5], [5]]), -1)
     request["start_seed"] = torch.tensor([[40], [41], [42], [43]])
     td = env.reset(request)
 
@@ -279,7 +277,7 @@ def test_start_is_where_the_disc_fits_in_the_main_region(maps: MapSet) -> None:
 
 def test_reset_rejects_a_map_index_out_of_range(maps: MapSet) -> None:
     env = GridExplorerEnv(maps, batch_size=1, seed=0)
-    with pytest.raises(IndexError, match="map_index"):
+    with pytest.raises(IndexError, match="start_map"):
         env.reset(choose(env, [len(maps)], [0]))
 
 
@@ -344,3 +342,18 @@ def test_render_returns_an_rgb_image_of_the_map_size() -> None:
         assert isinstance(image, np.ndarray)
         assert image.dtype == np.uint8 and image.shape == (*shape, 3)
         assert len(np.unique(image.reshape(-1, 3), axis=0)) >= 3  # walls, free, robot at least
+
+
+def test_reset_requests_pass_through_a_transformed_env_and_are_used_up(maps: MapSet) -> None:
+    from torchrl.envs import StepCounter, TransformedEnv
+
+    env = TransformedEnv(GridExplorerEnv(maps, batch_size=4, seed=0), StepCounter(3))
+    td = env.reset(choose(env.base_env, [4, 4, 5, 5], [1, 2, 3, 4]))
+    assert td["map_index"].flatten().tolist() == [4, 4, 5, 5]
+    direct = GridExplorerEnv(maps, batch_size=4, seed=9).reset(
+        choose(env.base_env, [4, 4, 5, 5], [1, 2, 3, 4])
+    )
+    assert torch.equal(td["pose"], direct["pose"])
+    # automatic resets after the 3-step budget draw fresh maps, not the request again
+    rollout = env.rollout(3 * 8, break_when_any_done=False, tensordict=td)
+    assert len(set(rollout["map_index"].flatten().tolist())) > 2

@@ -171,7 +171,7 @@ def start_facing(env: GridExplorerEnv, heading_idx: int, row_below: float = math
     """Reset with the first start seed whose start faces ``heading_idx`` (row < ``row_below``)."""
     for seed in range(2000):
         choice = {
-            "map_index": torch.zeros(1, 1, dtype=torch.int64),
+            "start_map": torch.zeros(1, 1, dtype=torch.int64),
             "start_seed": torch.full((1, 1), seed, dtype=torch.int64),
         }
         td = env.reset(TensorDict(choice, batch_size=[1]))

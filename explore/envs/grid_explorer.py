@@ -23,6 +23,7 @@ from explore.contract import (
     NUM_ACTIONS,
     OCCUPIED,
     POSE_KEY,
+    START_MAP_KEY,
     START_SEED_KEY,
     UNKNOWN,
 )
@@ -56,9 +57,9 @@ class GridExplorerEnv(EnvBase):
     None); the env never truncates (add ``StepCounter`` for a step budget).
 
     Reset: rows flagged by ``"_reset"`` (all rows if absent) start a new episode on a fresh map
-    drawn from ``maps``. A reset tensordict may carry ``map_index [B, 1]`` and ``start_seed
-    [B, 1]`` to choose the map and the start; the start pose is a pure function of (map index,
-    start seed), so an evaluation can replay the same starts.
+    drawn from ``maps``. A reset tensordict may carry ``start_map [B, 1]`` and ``start_seed
+    [B, 1]`` (state keys; -1 draws at random) to choose the map and the start; the start pose is
+    a pure function of (map index, start seed), so an evaluation can replay the same starts.
     """
 
     def __init__(
@@ -130,6 +131,19 @@ class GridExplorerEnv(EnvBase):
             device=self.device,
         )
         self.action_spec = Categorical(NUM_ACTIONS, (num,), dtype=torch.int64, device=self.device)
+        # Reset requests: declared as state so TransformedEnv passes them on to ``_reset``.
+        self.state_spec = Composite(
+            {
+                START_MAP_KEY: Bounded(
+                    -1, len(self.maps) - 1, (num, 1), dtype=torch.int64, device=self.device
+                ),
+                START_SEED_KEY: Bounded(
+                    -1, 2**31 - 2, (num, 1), dtype=torch.int64, device=self.device
+                ),
+            },
+            shape=(num,),
+            device=self.device,
+        )
         self.reward_spec = Unbounded((num, 1), dtype=torch.float32, device=self.device)
         flag = Categorical(2, (num, 1), dtype=torch.bool, device=self.device)
         self.done_spec = Composite(
@@ -146,10 +160,10 @@ class GridExplorerEnv(EnvBase):
         rows = torch.arange(num, device=self.device)
         if tensordict is not None and "_reset" in tensordict.keys():
             rows = rows[tensordict.get("_reset").reshape(num)]
-        map_index = self._reset_value(tensordict, MAP_INDEX_KEY, rows, len(self.maps))
+        map_index = self._reset_value(tensordict, START_MAP_KEY, rows, len(self.maps))
         start_seed = self._reset_value(tensordict, START_SEED_KEY, rows, 2**31 - 1)
-        if map_index.numel() and (map_index.min() < 0 or map_index.max() >= len(self.maps)):
-            raise IndexError(f"{MAP_INDEX_KEY} must be in [0, {len(self.maps)}), got {map_index}")
+        if map_index.numel() and map_index.max() >= len(self.maps):
+            raise IndexError(f"{START_MAP_KEY} must be in [-1, {len(self.maps)}), got {map_index}")
         self._start_episodes(rows, map_index, start_seed)
         _, crop = self._sense()
         out = self._observation(crop, reward=None)
@@ -157,15 +171,21 @@ class GridExplorerEnv(EnvBase):
         # TorchRL requires a reset to leave every row not done.
         for key in ("done", "terminated"):
             out[key].zero_()
+        for key in (START_MAP_KEY, START_SEED_KEY):  # requests are used up
+            out[key] = torch.full_like(out[MAP_INDEX_KEY], -1)
         return out
 
     def _reset_value(
         self, tensordict: TensorDictBase | None, key: str, rows: torch.Tensor, high: int
     ) -> torch.Tensor:
-        if tensordict is not None and key in tensordict.keys():
-            return tensordict.get(key).reshape(-1).to(self.device, torch.int64)[rows]
-        draw = torch.randint(high, (rows.numel(),), generator=self._generator)
-        return draw.to(self.device)
+        """The requested ``key`` of each reset row, or a draw in ``[0, high)`` where it is -1."""
+        draw = torch.randint(high, (rows.numel(),), generator=self._generator).to(self.device)
+        if tensordict is None or key not in tensordict.keys():
+            return draw
+        requested = tensordict.get(key).reshape(-1).to(self.device, torch.int64)[rows]
+        if requested.numel() and requested.min() < -1:
+            raise IndexError(f"{key} must be >= -1, got {requested}")
+        return torch.where(requested >= 0, requested, draw)
 
     def _start_episodes(
         self, rows: torch.Tensor, map_index: torch.Tensor, start_seed: torch.Tensor
