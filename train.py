@@ -33,15 +33,8 @@ from explore.agents.dqn import (
 )
 from explore.config import validate_train_config
 from explore.envs.factory import OBSERVATION_KEY, make_env, make_maps
+from explore.evaluation.policies import eval_env_config
 from explore.evaluation.protocol import run_episodes
-
-
-def eval_env_config(cfg: DictConfig) -> DictConfig:
-    """The env config of evaluations: no early termination, no reward shaping."""
-    env = OmegaConf.to_container(cfg.env, resolve=True)
-    env["sim"]["coverage_threshold"] = None
-    env["apf"]["lambda_"] = 0.0
-    return OmegaConf.create(env)
 
 
 def train(cfg: DictConfig, run_dir: Path) -> dict:
@@ -80,7 +73,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         gamma=cfg.loss.gamma,
     )
     eval_env = make_env(
-        eval_env_config(cfg),
+        eval_env_config(cfg.env, cfg.env.max_steps),
         eval_maps,
         seed=cfg.seed,
         num_envs=min(cfg.eval.num_envs, len(eval_maps)),

@@ -41,6 +41,7 @@ COLLIDED_KEY: Final = "collided"
 MAP_INDEX_KEY: Final = "map_index"
 START_MAP_KEY: Final = "start_map"
 START_SEED_KEY: Final = "start_seed"
+IS_INIT_KEY: Final = "is_init"  # TorchRL's InitTracker: the first step of an episode
 
 FORWARD: Final = 0
 TURN_LEFT: Final = 1

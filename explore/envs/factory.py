@@ -70,12 +70,14 @@ def make_env(
     seed: int = 0,
     num_envs: int | None = None,
     device: str | None = None,
+    keep_belief: bool = False,
 ) -> TransformedEnv:
     """The composed training env over ``maps`` (see the module docstring).
 
     Args:
         cfg: the ``env`` config group.
         num_envs, device: override ``cfg.num_envs`` / ``cfg.device`` (e.g. for evaluation).
+        keep_belief: keep the full-size ``belief`` in the output (evaluation: frontiers in GIFs).
     """
     params = sim_params(cfg)
     base = GridExplorerEnv(
@@ -116,6 +118,6 @@ def make_env(
         )
     transforms += [
         CatTensors(in_keys=images, out_key=OBSERVATION_KEY, dim=-3, del_keys=False, sort=False),
-        ExcludeTransform(BELIEF_KEY, LOCAL_MAP_KEY, *images),
+        ExcludeTransform(*([] if keep_belief else [BELIEF_KEY]), LOCAL_MAP_KEY, *images),
     ]
     return TransformedEnv(base, Compose(*transforms))

@@ -1,0 +1,31 @@
+"""Evaluate learned policies and classical baselines on the same fixed maps and starts.
+
+    python eval.py                                      # baselines, procedural held-out plans
+    python eval.py env=houseexpo maps.id_file=../shared/houseexpo/small_medium_test_100.txt
+    python eval.py 'policies=[nearest_frontier,outputs/2026-01-01/00-00-00/checkpoints/last.pt]'
+
+Writes per-map and summary tables (CSV, JSON, markdown), ``coverage.png`` and an episode GIF into
+the Hydra run dir (or ``output_dir``) and prints the markdown summary (see
+``explore/evaluation/``).
+"""
+
+from pathlib import Path
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+from explore.evaluation.runner import run_evaluation
+
+
+@hydra.main(config_path="configs", config_name="eval", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    out_dir = Path(cfg.output_dir or HydraConfig.get().runtime.output_dir)
+    result = run_evaluation(cfg, out_dir)
+    print(result["table"])
+    print("\n" + ", ".join(f"{k}: {v:.1f} s" for k, v in result["seconds"].items()))
+    print(f"report in {out_dir}")
+
+
+if __name__ == "__main__":
+    main()

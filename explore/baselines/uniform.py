@@ -1,0 +1,50 @@
+"""Uniform random actions, reproducible per episode."""
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+
+from explore.contract import IS_INIT_KEY, MAP_INDEX_KEY, NUM_ACTIONS
+from explore.sim.spawn import hash31
+
+
+class RandomPolicy(TensorDictModuleBase):
+    """Uniform random actions: the action of a row at step ``t`` of its episode is a hash of
+    ``(seed, map_index, t)``, so an episode's actions do not depend on the batch it runs in.
+
+    Reads ``map_index [B, 1]`` (0 for every row if absent), writes ``action [B]`` int64 in
+    ``[0, NUM_ACTIONS)``. The step counters reset with :meth:`reset` or an ``is_init [B, 1]``
+    entry.
+    """
+
+    def __init__(self, seed: int = 0, num_actions: int = NUM_ACTIONS) -> None:
+        super().__init__()
+        self.in_keys = [MAP_INDEX_KEY]
+        self.out_keys = ["action"]
+        self.seed = seed
+        self.num_actions = num_actions
+        self._step: torch.Tensor | None = None  # [B] int64 steps taken in the episode
+
+    def reset(self, mask: torch.Tensor | None = None) -> None:
+        """Restart the step counters of the rows flagged by ``mask`` ``[B]`` bool (all if None)."""
+        if self._step is None or mask is None:
+            self._step = None
+        else:
+            self._step[mask.reshape(-1).to(self._step.device)] = 0
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        num = tensordict.batch_size[0]
+        device = tensordict.device
+        if self._step is None or self._step.shape != (num,):
+            self._step = torch.zeros(num, dtype=torch.int64, device=device)
+        if IS_INIT_KEY in tensordict.keys():
+            self.reset(tensordict.get(IS_INIT_KEY))
+        if MAP_INDEX_KEY in tensordict.keys():
+            map_index = tensordict.get(MAP_INDEX_KEY).reshape(num).to(torch.int64)
+        else:
+            map_index = torch.zeros(num, dtype=torch.int64, device=device)
+        seed = torch.full_like(map_index, self.seed)
+        action = hash31(seed, map_index, self._step) % self.num_actions
+        self._step += 1
+        tensordict.set("action", action)
+        return tensordict

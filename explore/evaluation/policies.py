@@ -1,0 +1,113 @@
+"""The policies an evaluation compares, each with the env it acts in, over one shared map set.
+
+A policy is named by a string: a baseline name (:data:`explore.baselines.BASELINES`) or the path
+of a checkpoint written by ``train.py``. Baselines act in the bare
+:class:`~explore.envs.GridExplorerEnv` (they read ``belief`` and ``pose``); a learned policy acts
+in the composed env of its training config (frames, global map: :func:`explore.envs.factory.
+make_env`) with ``belief`` kept. Every env is built over the same :class:`~explore.maps.MapSet`
+with the evaluation's simulator parameters, so all policies see the same maps, starts, sensor
+and motion; reward shaping is off and episodes never terminate early.
+"""
+
+import logging
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import EnvBase
+
+from explore.agents.dqn import make_loss, make_q_actor
+from explore.baselines import BASELINES, make_baseline
+from explore.envs.factory import make_env
+from explore.envs.grid_explorer import GridExplorerEnv
+from explore.maps import MapSet
+from explore.sim.params import SimParams
+
+logger = logging.getLogger(__name__)
+
+PolicyFactory = Callable[[int], tuple[TensorDictModuleBase, EnvBase]]
+
+
+def load_q_actor(path: str | Path, env_cfg: DictConfig, maps: MapSet, **env_kwargs: Any):
+    """The greedy Q-actor of a ``train.py`` checkpoint and its composed env.
+
+    The env is :func:`make_env` with the checkpoint's observation settings (``frames``,
+    ``global_map``, ``global_encoding``) and everything else from ``env_cfg`` (the evaluation's
+    simulator, no APF reward, no early termination).
+
+    Args:
+        path: checkpoint file (``checkpoints/last.pt``), loaded with ``weights_only=True``.
+        env_cfg: the evaluation's ``env`` config.
+        maps: the evaluation's maps.
+        env_kwargs: ``num_envs``, ``device``, ``seed`` for :func:`make_env`.
+
+    Returns:
+        ``(actor, env)``.
+    """
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    if not isinstance(state, dict) or "loss" not in state or "config" not in state:
+        raise ValueError(f"{path} is not a checkpoint written by train.py")
+    trained = OmegaConf.create(state["config"])
+    env = OmegaConf.to_container(env_cfg, resolve=True)
+    for key in ("frames", "global_map", "global_encoding"):
+        env[key] = trained.env[key]
+    trained_sim = dict(trained.env.sim, coverage_threshold=None)
+    if trained_sim != dict(env["sim"], coverage_threshold=None):
+        logger.warning("%s was trained with other simulator settings: %s", path, trained_sim)
+    env_obj = make_env(OmegaConf.create(env), maps, keep_belief=True, **env_kwargs)
+    actor = make_q_actor(trained.model, env_obj)
+    loss, _ = make_loss(trained.loss, actor)
+    loss.load_state_dict(state["loss"])
+    loss.value_network_params.to_module(actor)  # the online network's weights
+    return actor.eval(), env_obj
+
+
+def eval_env_config(env_cfg: DictConfig, steps: int) -> DictConfig:
+    """``env_cfg`` for evaluation: no early termination, no reward shaping, a ``steps`` budget."""
+    env = OmegaConf.to_container(env_cfg, resolve=True)
+    env["sim"]["coverage_threshold"] = None
+    env["apf"]["lambda_"] = 0.0
+    env["max_steps"] = steps
+    return OmegaConf.create(env)
+
+
+def policy_factory(
+    name: str,
+    env_cfg: DictConfig,
+    maps: MapSet,
+    baseline_kwargs: Mapping[str, Mapping[str, Any]] | None = None,
+    seed: int = 0,
+    device: str = "cpu",
+) -> PolicyFactory:
+    """``make(num_envs) -> (policy, env)`` for the policy ``name`` (baseline or checkpoint).
+
+    Args:
+        env_cfg: the evaluation env config (from :func:`eval_env_config`).
+        baseline_kwargs: keyword arguments of each baseline, by name.
+
+    Raises:
+        FileNotFoundError: ``name`` is neither a baseline nor an existing file.
+    """
+    params = SimParams(**OmegaConf.to_container(env_cfg.sim, resolve=True))
+    if name in BASELINES:
+        kwargs = dict((baseline_kwargs or {}).get(name, {}))
+
+        def make_baseline_env(num_envs: int):
+            env = GridExplorerEnv(
+                maps, batch_size=num_envs, params=params, device=device, seed=seed
+            )
+            return make_baseline(name, params, **kwargs), env
+
+        return make_baseline_env
+    if not Path(name).is_file():
+        raise FileNotFoundError(
+            f"policy {name!r} is neither a baseline ({', '.join(BASELINES)}) nor a checkpoint file"
+        )
+
+    def make_learned(num_envs: int):
+        return load_q_actor(name, env_cfg, maps, num_envs=num_envs, device=device, seed=seed)
+
+    return make_learned

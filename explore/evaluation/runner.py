@@ -1,0 +1,97 @@
+"""``run_evaluation(cfg)``: all of ``python eval.py`` but Hydra (see ``configs/eval.yaml``).
+
+Loads the maps once, runs every policy on every map from the same start (``start_seed``) for the
+full ``steps`` budget, computes the metrics, writes the report and the GIF, and returns the
+summaries.
+"""
+
+import logging
+import time
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from explore.evaluation.metrics import per_map_metrics, size_terciles, summarise
+from explore.evaluation.policies import eval_env_config, policy_factory
+from explore.evaluation.protocol import evaluate
+from explore.evaluation.report import write_gif, write_report
+from explore.maps import MapSet, make_mapset
+
+logger = logging.getLogger(__name__)
+
+
+def load_eval_maps(cfg: DictConfig) -> MapSet:
+    """The maps of ``cfg.maps`` with the simulator resolution of ``cfg.env.sim``.
+
+    Procedural: ``maps.num_maps`` plans from ``maps.seed``. HouseExpo: ``maps.ids`` (a list) or
+    the ids of ``maps.id_file`` from ``env.houseexpo_path``; maps that fail to load or exceed
+    ``env.max_side_cells`` are skipped and logged. ``maps.limit`` keeps the first maps only.
+    """
+    env = cfg.env
+    common = dict(cells_per_m=env.sim.cells_per_m, robot_radius_m=env.sim.robot_radius_m)
+    if env.source == "procedural":
+        maps = make_mapset("procedural", num_maps=cfg.maps.num_maps, seed=cfg.maps.seed, **common)
+    else:
+        ids = list(cfg.maps.ids) if cfg.maps.ids is not None else None
+        maps = make_mapset(
+            env.source,
+            path=env.houseexpo_path,
+            ids=ids,
+            id_file=None if ids is not None else cfg.maps.id_file,
+            max_side_cells=env.max_side_cells,
+            on_error="skip",
+            **common,
+        )
+        if maps.skipped:
+            logger.warning("skipped %d maps: %s", len(maps.skipped), ", ".join(maps.skipped))
+    if cfg.maps.limit is not None:
+        maps = maps.subset(range(min(cfg.maps.limit, len(maps))))
+    return maps
+
+
+def run_evaluation(cfg: DictConfig, out_dir: str | Path) -> dict:
+    """Evaluate ``cfg.policies`` and write the report into ``out_dir``.
+
+    Returns:
+        ``{"summary": {policy: {group: stats}}, "table": markdown, "seconds": {policy: s}}``.
+    """
+    torch.set_num_threads(cfg.threads)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    maps = load_eval_maps(cfg)
+    env_cfg = eval_env_config(cfg.env, cfg.steps)
+    map_index = torch.arange(len(maps))
+    free_area = maps.component_free_cells.cpu().to(torch.float32) * maps.cell_size_m**2
+    terciles = size_terciles(free_area)
+    baseline_kwargs = OmegaConf.to_container(cfg.baselines, resolve=True)
+    curves, metrics, summaries, seconds = {}, {}, {}, {}
+    gif = cfg.gif
+    for name in cfg.policies:
+        make = policy_factory(name, env_cfg, maps, baseline_kwargs, cfg.seed, cfg.device)
+        record = gif.map if gif.policy == name else None
+        start = time.perf_counter()
+        curves[name] = evaluate(
+            make, map_index, cfg.start_seed, cfg.steps, cfg.batch_size, record, desc=str(name)
+        )
+        seconds[name] = time.perf_counter() - start
+        metrics[name] = per_map_metrics(curves[name].coverage, curves[name].collisions)
+        summaries[name] = summarise(metrics[name], terciles)
+        if record is not None:
+            write_gif(
+                curves[name].frames,
+                out_dir / f"episode_{name}_{maps.names[gif.map]}.gif",
+                fps=gif.fps,
+                scale=gif.scale,
+            )
+            curves[name].frames = []
+    meta = {
+        "maps": len(maps),
+        "skipped_maps": list(maps.skipped),
+        "start_seed": cfg.start_seed,
+        "steps": cfg.steps,
+        "seconds": seconds,
+        "config": OmegaConf.to_container(cfg, resolve=True),
+    }
+    table = write_report(out_dir, curves, metrics, summaries, maps.names, free_area, terciles, meta)
+    return {"summary": summaries, "table": table, "seconds": seconds}

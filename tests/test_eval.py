@@ -1,0 +1,75 @@
+"""eval.py end to end: a tiny evaluation on procedural maps through Hydra's compose API."""
+
+import json
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from explore.agents.dqn import make_loss, make_q_actor
+from explore.envs.factory import make_env, make_maps
+from explore.evaluation.runner import run_evaluation
+
+CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
+
+
+def write_checkpoint(path: Path) -> Path:
+    """An untrained Q-network saved the way train.py saves one."""
+    with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
+        cfg = compose(config_name="train", overrides=["env.num_maps=2", "env.num_envs=2"])
+    env = make_env(cfg.env, make_maps(cfg.env), num_envs=2)
+    torch.manual_seed(0)
+    actor = make_q_actor(cfg.model, env)
+    loss, _ = make_loss(cfg.loss, actor)
+    state = {"loss": loss.state_dict(), "config": OmegaConf.to_container(cfg, resolve=False)}
+    state["config"]["checkpoint"]["dir"] = "unused"
+    torch.save(state, path)
+    return path
+
+
+def tiny_eval(tmp_path: Path, name: str, policies: list[str]) -> dict:
+    overrides = [
+        "maps.num_maps=3",
+        "steps=30",
+        "batch_size=2",  # two batches: 2 maps, then 1
+        "threads=1",
+        f"policies=[{','.join(policies)}]",
+        "gif.map=2",
+    ]
+    with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
+        cfg = compose(config_name="eval", overrides=overrides)
+    return run_evaluation(cfg, tmp_path / name)
+
+
+def test_same_seed_gives_the_same_table_and_every_report_file(tmp_path):
+    checkpoint = str(write_checkpoint(tmp_path / "last.pt"))
+    policies = ["random", "nearest_frontier", "info_gain_frontier", checkpoint]
+    first = tiny_eval(tmp_path, "a", policies)
+    second = tiny_eval(tmp_path, "b", policies)
+    assert first["table"] == second["table"]
+    assert first["summary"] == second["summary"]
+    out = tmp_path / "a"
+    for name in ("per_map.csv", "per_map.json", "summary.csv", "summary.json", "summary.md"):
+        assert (out / name).stat().st_size > 0
+    assert (out / "coverage.png").read_bytes()[:4] == b"\x89PNG"
+    gifs = list(out.glob("episode_nearest_frontier_*.gif"))
+    assert len(gifs) == 1 and gifs[0].read_bytes()[:3] == b"GIF"
+    rows = json.loads((out / "per_map.json").read_text())
+    assert len(rows) == 3 * len(policies)
+    assert {r["size"] for r in rows} == {"small", "medium", "large"}
+    summary = first["summary"]
+    assert set(summary) == set(policies)
+    assert list(summary["random"]) == ["all", "small", "medium", "large"]
+    frontier = summary["nearest_frontier"]["all"]["coverage_25"]["mean"]
+    assert frontier > summary["random"]["all"]["coverage_25"]["mean"]
+    assert "| nearest_frontier | 3 |" in first["table"]
+
+
+def test_every_policy_sees_the_same_starts(tmp_path):
+    result = tiny_eval(tmp_path, "c", ["random", "nearest_frontier"])
+    curves = json.loads((tmp_path / "c" / "curves.json").read_text())
+    for name in curves["random"]:
+        first_scan = {p: curves[p][name]["coverage"][0] for p in curves}
+        assert len(set(first_scan.values())) == 1  # same map, start pose and first scan
+    assert result["seconds"].keys() == {"random", "nearest_frontier"}
