@@ -102,6 +102,8 @@ class GridExplorerEnv(EnvBase):
         self._known_free = torch.zeros(num, dtype=torch.int64, device=dev)
         self._component_free = torch.ones(num, dtype=torch.int64, device=dev)
         self._collided = torch.zeros(num, dtype=torch.bool, device=dev)
+        crop = params.crop_cells
+        self._local_map = torch.zeros(num, 1, crop, crop, dtype=torch.uint8, device=dev)
         self._laser = laser_tables(params, dev)
         radius = params.window_radius_cells
         window_width = locate_windows(torch.zeros(1, 2, dtype=torch.int64), (1, 8), radius).width
@@ -165,7 +167,7 @@ class GridExplorerEnv(EnvBase):
         if map_index.numel() and map_index.max() >= len(self.maps):
             raise IndexError(f"{START_MAP_KEY} must be in [-1, {len(self.maps)}), got {map_index}")
         self._start_episodes(rows, map_index, start_seed)
-        _, crop = self._sense()
+        _, crop = self._sense(rows if rows.numel() < num else None)
         out = self._observation(crop, reward=None)
         # An episode whose first scan already reaches the threshold ends at its first step:
         # TorchRL requires a reset to leave every row not done.
@@ -208,31 +210,36 @@ class GridExplorerEnv(EnvBase):
         self._known_free[rows] = 0
         self._collided[rows] = False
 
-    def _sense(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """Scan with every robot's laser, update the beliefs and cut the egocentric crops.
-
-        Robots whose surroundings are already known gain nothing, so a reset may sense for all.
+    def _sense(self, rows: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Scan with the lasers of ``rows`` (default: every robot), update their beliefs and cut
+        the egocentric crops of every robot.
 
         Returns:
-            newly known cells ``[B]`` int64 and the crops ``[B, 1, C, C]`` uint8.
+            newly known cells ``[R]`` int64 of the scanned rows and the crops
+            ``[B, 1, C, C]`` uint8 (rows not scanned keep their last crop).
         """
+        scanned = rows if rows is not None else torch.arange(self.batch_size[0], device=self.device)
         windows = locate_windows(
-            cell_of(self._position), self.grid_shape, self.params.window_radius_cells
+            cell_of(self._position[scanned]),
+            self.grid_shape,
+            self.params.window_radius_cells,
+            grid_index=scanned,
         )
         world, belief = windows.cut(self._world), windows.cut(self._belief)
+        heading = self._heading[scanned]
         newly_known, newly_free, seen = scan(
-            world.view(-1),
-            belief.view(-1),
-            windows.base,
-            self._heading,
-            self._laser,
-            self._laser_cells,
+            world.view(-1), belief.view(-1), windows.base, heading, self._laser, self._laser_cells
         )
         windows.paste(self._belief, belief)
-        self._known_free += newly_free
-        self._last_scan = (windows, seen)
-        crop = egocentric_crop(belief.view(-1), windows.base, self._heading, self._crop)
-        return newly_known, crop
+        self._known_free[scanned] += newly_free
+        self._last_scan = (windows, seen, scanned)
+        crop = egocentric_crop(belief.view(-1), windows.base, heading, self._crop)
+        if rows is None:
+            self._local_map = crop
+        else:
+            self._local_map = self._local_map.clone()
+            self._local_map[rows] = crop
+        return newly_known, self._local_map
 
     # ------------------------------------------------------------------- step
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -284,8 +291,9 @@ class GridExplorerEnv(EnvBase):
         return self._world[:, margin : margin + height, margin : margin + width]
 
     def last_scan(self) -> torch.Tensor:
-        """``[B, H, W]`` bool: the cells the latest laser scan revealed (or re-observed)."""
-        windows, seen = self._last_scan
+        """``[B, H, W]`` bool: the cells the latest laser scan revealed (or re-observed); rows
+        that a partial reset did not touch show nothing."""
+        windows, seen, rows = self._last_scan
         hits = torch.zeros(windows.shape, dtype=torch.bool, device=self.device).view(-1)
         hits[self._laser_cells[:, None] + windows.base[None, :]] = seen
         grid = torch.zeros_like(self._world, dtype=torch.bool)

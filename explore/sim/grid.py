@@ -71,14 +71,20 @@ class Windows:
         grids.view(-1).view(torch.int64).index_copy_(0, self.words, source)
 
 
-def locate_windows(cell: torch.Tensor, grid_shape: tuple[int, int], radius: int) -> Windows:
+def locate_windows(
+    cell: torch.Tensor,
+    grid_shape: tuple[int, int],
+    radius: int,
+    grid_index: torch.Tensor | None = None,
+) -> Windows:
     """The windows of ``2 * radius + 1`` rows and at least as many columns around each cell.
 
     Args:
-        cell: ``[B, 2]`` int64 robot cells; every window must lie inside the grid (the margin
+        cell: ``[R, 2]`` int64 robot cells; every window must lie inside the grid (the margin
             guarantees it).
         grid_shape: ``(Hp, Wp)``, ``Wp`` a multiple of 8.
         radius: ``R`` in cells.
+        grid_index: ``[R]`` int64 grid of each cell (default: cell ``i`` in grid ``i``).
     """
     height, width = grid_shape
     if width % 8:
@@ -90,7 +96,9 @@ def locate_windows(cell: torch.Tensor, grid_shape: tuple[int, int], radius: int)
     first_col = cell[:, 1] - radius
     aligned = torch.div(first_col, 8, rounding_mode="floor") * 8
     rows = cell[:, 0, None] - radius + torch.arange(side, device=device)
-    row_start = torch.arange(batch, device=device)[:, None] * (height * width) + rows * width
+    if grid_index is None:
+        grid_index = torch.arange(batch, device=device)
+    row_start = grid_index[:, None] * (height * width) + rows * width
     words = (row_start + aligned[:, None])[:, :, None] // 8 + torch.arange(num_words, device=device)
     shape = (batch, side, 8 * num_words)
     base = (
