@@ -73,3 +73,22 @@ def test_every_policy_sees_the_same_starts(tmp_path):
         first_scan = {p: curves[p][name]["coverage"][0] for p in curves}
         assert len(set(first_scan.values())) == 1  # same map, start pose and first scan
     assert result["seconds"].keys() == {"random", "nearest_frontier"}
+
+
+def test_a_checkpoint_path_can_be_the_gif_policy(tmp_path):
+    (tmp_path / "run").mkdir()
+    checkpoint = str(write_checkpoint(tmp_path / "run" / "last.pt"))
+    with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
+        cfg = compose(
+            config_name="eval",
+            overrides=[
+                "maps.num_maps=2",
+                "steps=5",
+                "threads=1",
+                f"policies=[{checkpoint}]",
+                f"gif.policy={checkpoint}",
+            ],
+        )
+    run_evaluation(cfg, tmp_path / "out")
+    assert (tmp_path / "out" / "summary.md").exists()
+    assert len(list((tmp_path / "out").glob("episode_*last.pt*.gif"))) == 1

@@ -6,6 +6,7 @@ summaries.
 """
 
 import logging
+import re
 import time
 from pathlib import Path
 
@@ -66,6 +67,7 @@ def run_evaluation(cfg: DictConfig, out_dir: str | Path) -> dict:
     terciles = size_terciles(free_area)
     baseline_kwargs = OmegaConf.to_container(cfg.baselines, resolve=True)
     curves, metrics, summaries, seconds = {}, {}, {}, {}
+    gif_frames = None
     gif = cfg.gif
     for name in cfg.policies:
         make = policy_factory(name, env_cfg, maps, baseline_kwargs, cfg.seed, cfg.device)
@@ -78,13 +80,7 @@ def run_evaluation(cfg: DictConfig, out_dir: str | Path) -> dict:
         metrics[name] = per_map_metrics(curves[name].coverage, curves[name].collisions)
         summaries[name] = summarise(metrics[name], terciles)
         if record is not None:
-            write_gif(
-                curves[name].frames,
-                out_dir / f"episode_{name}_{maps.names[gif.map]}.gif",
-                fps=gif.fps,
-                scale=gif.scale,
-            )
-            curves[name].frames = []
+            gif_frames, curves[name].frames = curves[name].frames, []
     meta = {
         "maps": len(maps),
         "skipped_maps": list(maps.skipped),
@@ -94,4 +90,8 @@ def run_evaluation(cfg: DictConfig, out_dir: str | Path) -> dict:
         "config": OmegaConf.to_container(cfg, resolve=True),
     }
     table = write_report(out_dir, curves, metrics, summaries, maps.names, free_area, terciles, meta)
+    if gif_frames:  # last, so that tables are on disk whatever happens to the picture
+        slug = re.sub(r"[^A-Za-z0-9_.-]+", "_", str(gif.policy)).strip("_")
+        path = out_dir / f"episode_{slug}_{maps.names[gif.map]}.gif"
+        write_gif(gif_frames, path, fps=gif.fps, scale=gif.scale)
     return {"summary": summaries, "table": table, "seconds": seconds}
