@@ -21,10 +21,10 @@ Keys written by :class:`explore.envs.GridExplorerEnv` and read by the transforms
 * ``collided``: ``[*B, 1]`` bool, the last forward move was blocked;
 * ``map_index``: ``[*B, 1]`` int64, which map of the env's MapSet the row explores.
 
-Reset requests (state keys, so they pass through ``TransformedEnv``): ``start_map`` and
-``start_seed``, ``[*B, 1]`` int64, choose the map and the start of the rows being reset; the
-start pose is a pure function of (map, seed). ``-1`` (what every reset writes back) means "draw
-at random", so requests never leak into later automatic resets.
+Reset requests: ``start_map`` and ``start_seed``, ``[*B, 1]`` int64 entries of a reset
+tensordict (or ``GridExplorerEnv.request_starts`` through wrappers such as ``TransformedEnv``,
+which pass only declared keys to ``_reset``) choose the map and the start of the rows being
+reset; ``-1`` draws at random. The start pose is a pure function of (map, seed).
 """
 
 from typing import Final

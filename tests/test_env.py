@@ -348,7 +348,8 @@ def test_reset_requests_pass_through_a_transformed_env_and_are_used_up(maps: Map
     from torchrl.envs import StepCounter, TransformedEnv
 
     env = TransformedEnv(GridExplorerEnv(maps, batch_size=4, seed=0), StepCounter(3))
-    td = env.reset(choose(env.base_env, [4, 4, 5, 5], [1, 2, 3, 4]))
+    env.base_env.request_starts(torch.tensor([4, 4, 5, 5]), torch.tensor([1, 2, 3, 4]))
+    td = env.reset()
     assert td["map_index"].flatten().tolist() == [4, 4, 5, 5]
     direct = GridExplorerEnv(maps, batch_size=4, seed=9).reset(
         choose(env.base_env, [4, 4, 5, 5], [1, 2, 3, 4])

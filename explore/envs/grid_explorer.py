@@ -58,8 +58,9 @@ class GridExplorerEnv(EnvBase):
 
     Reset: rows flagged by ``"_reset"`` (all rows if absent) start a new episode on a fresh map
     drawn from ``maps``. A reset tensordict may carry ``start_map [B, 1]`` and ``start_seed
-    [B, 1]`` (state keys; -1 draws at random) to choose the map and the start; the start pose is
-    a pure function of (map index, start seed), so an evaluation can replay the same starts.
+    [B, 1]`` (-1 draws at random), or :meth:`request_starts` sets them through wrappers, to
+    choose the map and the start; the start pose is a pure function of (map index, start seed),
+    so an evaluation can replay the same starts.
     """
 
     def __init__(
@@ -112,6 +113,7 @@ class GridExplorerEnv(EnvBase):
         disc = torch.as_tensor(disc_offsets(params.robot_radius_cells), device=dev)
         self._disc = flat_offsets(disc, self.grid_shape[1])
         self._generator = torch.Generator()
+        self._requested: tuple[torch.Tensor, torch.Tensor] | None = None
         self._make_specs(num, height, width)
         self.set_seed(seed)
 
@@ -133,19 +135,6 @@ class GridExplorerEnv(EnvBase):
             device=self.device,
         )
         self.action_spec = Categorical(NUM_ACTIONS, (num,), dtype=torch.int64, device=self.device)
-        # Reset requests: declared as state so TransformedEnv passes them on to ``_reset``.
-        self.state_spec = Composite(
-            {
-                START_MAP_KEY: Bounded(
-                    -1, len(self.maps) - 1, (num, 1), dtype=torch.int64, device=self.device
-                ),
-                START_SEED_KEY: Bounded(
-                    -1, 2**31 - 2, (num, 1), dtype=torch.int64, device=self.device
-                ),
-            },
-            shape=(num,),
-            device=self.device,
-        )
         self.reward_spec = Unbounded((num, 1), dtype=torch.float32, device=self.device)
         flag = Categorical(2, (num, 1), dtype=torch.bool, device=self.device)
         self.done_spec = Composite(
@@ -166,6 +155,7 @@ class GridExplorerEnv(EnvBase):
         start_seed = self._reset_value(tensordict, START_SEED_KEY, rows, 2**31 - 1)
         if map_index.numel() and map_index.max() >= len(self.maps):
             raise IndexError(f"{START_MAP_KEY} must be in [-1, {len(self.maps)}), got {map_index}")
+        self._requested = None
         self._start_episodes(rows, map_index, start_seed)
         _, crop = self._sense(rows if rows.numel() < num else None)
         out = self._observation(crop, reward=None)
@@ -173,18 +163,34 @@ class GridExplorerEnv(EnvBase):
         # TorchRL requires a reset to leave every row not done.
         for key in ("done", "terminated"):
             out[key].zero_()
-        for key in (START_MAP_KEY, START_SEED_KEY):  # requests are used up
-            out[key] = torch.full_like(out[MAP_INDEX_KEY], -1)
         return out
+
+    def request_starts(self, start_map: torch.Tensor, start_seed: torch.Tensor) -> None:
+        """Choose the map and start seed of each row's next reset (``[B]`` int64 each; -1 draws
+        at random). Requests are used up by that reset.
+
+        This is how an evaluation fixes maps and starts through wrappers such as
+        ``TransformedEnv``, which pass only declared keys on to ``_reset``; with the bare env,
+        ``start_map`` / ``start_seed`` entries of the reset tensordict do the same.
+        """
+        num = self.batch_size[0]
+        self._requested = (
+            start_map.reshape(num).to(self.device, torch.int64),
+            start_seed.reshape(num).to(self.device, torch.int64),
+        )
 
     def _reset_value(
         self, tensordict: TensorDictBase | None, key: str, rows: torch.Tensor, high: int
     ) -> torch.Tensor:
         """The requested ``key`` of each reset row, or a draw in ``[0, high)`` where it is -1."""
         draw = torch.randint(high, (rows.numel(),), generator=self._generator).to(self.device)
-        if tensordict is None or key not in tensordict.keys():
+        if tensordict is not None and key in tensordict.keys():
+            requested = tensordict.get(key).reshape(-1).to(self.device, torch.int64)
+        elif self._requested is not None:
+            requested = self._requested[(START_MAP_KEY, START_SEED_KEY).index(key)]
+        else:
             return draw
-        requested = tensordict.get(key).reshape(-1).to(self.device, torch.int64)[rows]
+        requested = requested[rows]
         if requested.numel() and requested.min() < -1:
             raise IndexError(f"{key} must be >= -1, got {requested}")
         return torch.where(requested >= 0, requested, draw)

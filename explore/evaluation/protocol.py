@@ -21,9 +21,8 @@ from explore.contract import (
     BELIEF_KEY,
     COLLIDED_KEY,
     COVERAGE_KEY,
-    START_MAP_KEY,
-    START_SEED_KEY,
 )
+from explore.envs.grid_explorer import GridExplorerEnv
 from explore.sim.frontier import frontier_mask
 
 
@@ -91,14 +90,11 @@ def run_episodes(
     num = env.batch_size[0]
     if map_index.shape != (num,):
         raise ValueError(f"map_index must have shape ({num},), got {tuple(map_index.shape)}")
-    reset = TensorDict(
-        {
-            START_MAP_KEY: map_index.reshape(num, 1).to(env.device),
-            START_SEED_KEY: torch.full((num, 1), start_seed, device=env.device),
-        },
-        batch_size=[num],
-    )
-    td = env.reset(reset)
+    base = env
+    while not isinstance(base, GridExplorerEnv):  # through TransformedEnv and the like
+        base = base.base_env
+    base.request_starts(map_index, torch.full((num,), start_seed))
+    td = env.reset()
     if callable(getattr(policy, "reset", None)):
         policy.reset()
     coverage = [td[COVERAGE_KEY].reshape(num)]
