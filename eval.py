@@ -16,10 +16,12 @@ from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
 from explore.evaluation.runner import run_evaluation
+from explore.memory import keep_freed_memory
 
 
 @hydra.main(config_path="configs", config_name="eval", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    keep_freed_memory()
     out_dir = Path(cfg.output_dir or HydraConfig.get().runtime.output_dir)
     result = run_evaluation(cfg, out_dir)
     print(result["table"])

@@ -35,6 +35,7 @@ from explore.config import validate_train_config
 from explore.envs.factory import OBSERVATION_KEY, make_env, make_maps
 from explore.evaluation.policies import eval_env_config
 from explore.evaluation.protocol import run_episodes
+from explore.memory import keep_freed_memory
 
 
 def train(cfg: DictConfig, run_dir: Path) -> dict:
@@ -173,6 +174,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
 
 @hydra.main(config_path="configs", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
+    keep_freed_memory()
     train(cfg, Path(HydraConfig.get().runtime.output_dir))
 
 

@@ -37,6 +37,7 @@ from explore.agents.replay import bytes_per_transition
 from explore.envs import GridExplorerEnv
 from explore.envs.factory import OBSERVATION_KEY, make_env, make_maps
 from explore.maps import procedural_mapset
+from explore.memory import keep_freed_memory
 
 
 def _timed_steps(env, steps: int, warmup: int = 3) -> float:
@@ -160,6 +161,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--full-env-batch", type=int, default=256)
     parser.add_argument("--train-batches", type=int, default=4, help="0 skips the training loop")
     args = parser.parse_args(argv)
+    keep_freed_memory()
     torch.set_num_threads(args.threads)
     devices = args.devices or ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
     maps = procedural_mapset(args.maps, seed=0)

@@ -14,6 +14,7 @@ from tqdm import tqdm
 
 from explore.envs import GridExplorerEnv
 from explore.maps import procedural_mapset
+from explore.memory import keep_freed_memory
 
 
 def main(argv: list[str] | None = None) -> float:
@@ -23,6 +24,7 @@ def main(argv: list[str] | None = None) -> float:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--gif", type=Path, default=Path("outputs/demo.gif"))
     args = parser.parse_args(argv)
+    keep_freed_memory()
     torch.set_num_threads(2)
     maps = procedural_mapset(args.robots, seed=args.seed)
     env = GridExplorerEnv(maps, batch_size=args.robots, seed=args.seed)

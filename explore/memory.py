@@ -1,0 +1,37 @@
+"""Keep freed memory in the process instead of returning it to the OS (glibc only).
+
+Every env step hands out fresh output tensors (the full-size ``belief`` alone is 26 MB at
+B=256 on 320x320 maps). With glibc's defaults such large blocks are mapped and unmapped each
+time, and the kernel faults and zeroes their pages on every reuse: measured here, a one-row write
+into the env's state took 7 ms instead of 0.1 ms after a full reset, and a step about 15% longer.
+Raising glibc's mmap and trim thresholds makes it recycle those blocks instead. The entry points
+(``train.py``, ``eval.py``, ``python -m explore.bench``) call :func:`keep_freed_memory`; a library
+user may call it too. It changes nothing where glibc is not the allocator.
+"""
+
+import ctypes
+import ctypes.util
+
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_THRESHOLD = -3
+
+
+def keep_freed_memory(mmap_threshold_bytes: int = 32 << 20) -> bool:
+    """Ask glibc to serve blocks below ``mmap_threshold_bytes`` (at most 32 MiB, glibc's limit on
+    64-bit) from its heap, and to trim the heap only beyond 2 GiB of free memory.
+
+    Returns:
+        True if glibc accepted both settings.
+    """
+    name = ctypes.util.find_library("c")
+    if name is None:
+        return False
+    try:
+        libc = ctypes.CDLL(name)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    threshold = min(mmap_threshold_bytes, 32 << 20)
+    return bool(mallopt(_M_MMAP_THRESHOLD, threshold)) and bool(
+        mallopt(_M_TRIM_THRESHOLD, 2**31 - 1)
+    )
