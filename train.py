@@ -1,6 +1,6 @@
 """Train Double DQN with proportional prioritized replay (the seed's Algorithm 1).
 
-    python train.py                                  # procedural maps, CPU, ~30 min
+    python train.py                                  # procedural maps, CPU, ~20 min (2 cores)
     python train.py env=houseexpo total_frames=2_000_000
     python train.py env.global_map=false env.apf.lambda_=1.0   # the seed's variants
     python train.py resume=checkpoints/last.pt       # continue a run

@@ -1,5 +1,6 @@
 # python train.py [group=option] [key=value ...]   (Hydra, version_base 1.3)
-# Defaults: Double DQN with proportional prioritized replay on procedural maps, CPU, ~30 min.
+# Defaults: Double DQN with proportional prioritized replay on procedural maps, CPU, ~20 min
+# on a 2-core machine (600k frames, 14k gradient steps).
 defaults:
   - env: procedural
   - model: qnet
