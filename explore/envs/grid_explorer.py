@@ -238,7 +238,7 @@ class GridExplorerEnv(EnvBase):
         )
         windows.paste(self._belief, belief)
         self._known_free[scanned] += newly_free
-        self._last_scan = (windows, seen, scanned)
+        self._last_scan = (windows, seen)
         crop = egocentric_crop(belief.view(-1), windows.base, heading, self._crop)
         if rows is None:
             self._local_map = crop
@@ -263,21 +263,24 @@ class GridExplorerEnv(EnvBase):
         reward = newly_known.to(torch.float32) * self.params.cell_area_m2
         return self._observation(crop, reward)
 
+    def _canvas(self, grids: torch.Tensor) -> torch.Tensor:
+        """``[B, Hp, Wp]`` padded grids -> ``[B, H, W]`` view over the map canvas."""
+        height, width = self.maps.occupancy.shape[1:]
+        return grids[:, self.margin : self.margin + height, self.margin : self.margin + width]
+
     def _coverage(self) -> torch.Tensor:
         return self._known_free.to(torch.float32) / self._component_free.to(torch.float32)
 
     def _observation(self, crop: torch.Tensor, reward: torch.Tensor | None) -> TensorDictBase:
         num = self.batch_size[0]
-        margin = self.margin
-        height, width = self.maps.occupancy.shape[1:]
         coverage = self._coverage()
         threshold = self.params.coverage_threshold
         terminated = (coverage >= (threshold if threshold is not None else torch.inf))[:, None]
         heading_rad = self._heading.to(torch.float32) * self.params.turn_rad
         out = {
-            BELIEF_KEY: self._belief[:, margin : margin + height, margin : margin + width].clone(),
+            BELIEF_KEY: self._canvas(self._belief).clone(),
             LOCAL_MAP_KEY: crop,
-            POSE_KEY: torch.cat([self._position - margin, heading_rad[:, None]], dim=-1),
+            POSE_KEY: torch.cat([self._position - self.margin, heading_rad[:, None]], dim=-1),
             COVERAGE_KEY: coverage[:, None],
             COLLIDED_KEY: self._collided[:, None].clone(),
             MAP_INDEX_KEY: self._map_index[:, None].clone(),
@@ -292,21 +295,17 @@ class GridExplorerEnv(EnvBase):
     # ----------------------------------------------------------------- render
     def world(self) -> torch.Tensor:
         """``[B, H, W]`` uint8 true maps of the current episodes (over the map canvas)."""
-        margin = self.margin
-        height, width = self.maps.occupancy.shape[1:]
-        return self._world[:, margin : margin + height, margin : margin + width]
+        return self._canvas(self._world)
 
     def last_scan(self) -> torch.Tensor:
         """``[B, H, W]`` bool: the cells the latest laser scan revealed (or re-observed); rows
         that a partial reset did not touch show nothing."""
-        windows, seen, rows = self._last_scan
+        windows, seen = self._last_scan
         hits = torch.zeros(windows.shape, dtype=torch.bool, device=self.device).view(-1)
         hits[self._laser_cells[:, None] + windows.base[None, :]] = seen
         grid = torch.zeros_like(self._world, dtype=torch.bool)
         windows.paste(grid.view(torch.uint8), hits.view(windows.shape).to(torch.uint8))
-        margin = self.margin
-        height, width = self.maps.occupancy.shape[1:]
-        return grid[:, margin : margin + height, margin : margin + width]
+        return self._canvas(grid)
 
     def render(self, row: int = 0, frontier: torch.Tensor | None = None) -> np.ndarray:
         """``[h, w, 3]`` uint8 RGB picture of batch row ``row`` (its map's true size): world,

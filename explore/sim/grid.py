@@ -27,21 +27,6 @@ def flat_offsets(offsets: torch.Tensor, width: int) -> torch.Tensor:
     return offsets[..., 0] * width + offsets[..., 1]
 
 
-def flat_cells(cell: torch.Tensor, grid_shape: tuple[int, int]) -> torch.Tensor:
-    """Flat index of one cell per robot.
-
-    Args:
-        cell: ``[B, 2]`` int64 ``(row, col)`` of robot ``b``'s cell in grid ``b``.
-        grid_shape: ``(Hp, Wp)``.
-
-    Returns:
-        ``[B]`` int64 flat indices into ``grids.view(-1)``.
-    """
-    height, width = grid_shape
-    batch = torch.arange(cell.shape[0], device=cell.device)
-    return batch * (height * width) + cell[:, 0] * width + cell[:, 1]
-
-
 @dataclass(frozen=True)
 class Windows:
     """Where each robot's local window lies in the grids and in the cut-out window tensor.
