@@ -25,8 +25,8 @@ Design (all lengths are drawn in metres and rounded to cells):
 Speed (this 2-core CPU):
 ``python -c "import time; from explore.maps.procedural import generate_floor_plan as g;
 t=time.perf_counter(); [g(i) for i in range(10000)]; print(time.perf_counter()-t)"``
-prints 3.8 s for 10,000 plans (0.38 ms each); ``procedural_mapset(10000)`` (generation plus the
-MapSet analysis and packing, a [10000, 320, 320] pack) takes 32 s.
+prints 3.8-4.4 s for 10,000 plans (about 0.4 ms each); ``procedural_mapset(10000)`` (generation
+plus the MapSet analysis and packing, a [10000, 320, 320] pack) takes 32-42 s.
 """
 
 from __future__ import annotations
