@@ -104,9 +104,12 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
             },
         )
 
-    def evaluate() -> float:
+    def evaluate() -> dict[str, float]:
         curves = run_episodes(actor, eval_env, eval_index, start_seed=0, steps=cfg.env.max_steps)
-        return curves.coverage[:, -1].mean().item()
+        return {
+            "eval/coverage_200": curves.coverage[:, -1].mean().item(),
+            "eval/coverage_auc": curves.coverage[:, 1:].mean().item(),
+        }
 
     next_eval = (frames // cfg.eval.interval_frames + 1) * cfg.eval.interval_frames
     next_checkpoint = (
@@ -144,7 +147,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
             }
         )
         if frames >= next_eval:
-            fresh["eval/coverage_200"] = evaluate()
+            fresh.update(evaluate())
             next_eval += cfg.eval.interval_frames
         if frames >= next_checkpoint:
             checkpoint("last.pt")
@@ -161,8 +164,10 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     bar.close()
     collector.shutdown()
     if next_eval - cfg.eval.interval_frames < frames:  # not evaluated at the last batch
-        figures["eval/coverage_200"] = evaluate()
-        logger.log_scalar("eval/coverage_200", figures["eval/coverage_200"], step=frames)
+        final = evaluate()
+        for name, value in final.items():
+            logger.log_scalar(name, value, step=frames)
+        figures.update(final)
     path = checkpoint("last.pt")
     figures["wall_time_s"] = time.perf_counter() - start
     print(

@@ -32,6 +32,18 @@ def _env_problems(env: DictConfig) -> list[str]:
         problems.append(f"env.global_encoding={env.global_encoding!r} must be single or layers")
     if env.apf.lambda_ < 0:
         problems.append(f"env.apf.lambda_={env.apf.lambda_} must be >= 0")
+    field = env.frontier_field
+    if field.progress_coef < 0:
+        problems.append(f"env.frontier_field.progress_coef={field.progress_coef} must be >= 0")
+    if field.progress_coef > 0 and not field.enabled:
+        problems.append("env.frontier_field.progress_coef > 0 needs env.frontier_field.enabled")
+    if not 1 <= field.block <= 15:
+        problems.append(f"env.frontier_field.block={field.block} must be in [1, 15] cells")
+    elif not 1 <= field.min_frontier_cells <= field.block**2:
+        problems.append(
+            f"env.frontier_field.min_frontier_cells={field.min_frontier_cells} must be in "
+            f"[1, block**2]"
+        )
     try:
         SimParams(**OmegaConf.to_container(env.sim, resolve=True))
     except (TypeError, ValueError) as error:

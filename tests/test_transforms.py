@@ -18,7 +18,12 @@ from explore.envs import GridExplorerEnv
 from explore.maps.procedural import procedural_mapset
 from explore.sim.frontier import update_radius_for
 from explore.sim.params import SimParams
-from explore.transforms import LAYERS, APFRewardTransform, GlobalMapTransform
+from explore.transforms import (
+    LAYERS,
+    APFRewardTransform,
+    FrontierFieldTransform,
+    GlobalMapTransform,
+)
 from explore.transforms.global_map import FRONTIER, HEADING, ROBOT
 
 RADIUS = update_radius_for(SimParams())
@@ -35,10 +40,12 @@ def make_transform(name: str, stateful: bool = True):
         return GlobalMapTransform(update_radius_cells=radius)
     if name == "global_map_layers":
         return GlobalMapTransform(encoding="layers", update_radius_cells=radius)
+    if name == "frontier_field":
+        return FrontierFieldTransform(SimParams(), update_radius_cells=radius)
     return APFRewardTransform(update_radius_cells=radius)
 
 
-TRANSFORMS = ["global_map", "global_map_layers", "apf"]
+TRANSFORMS = ["global_map", "global_map_layers", "frontier_field", "apf"]
 
 
 def make_transformed(name: str, batch: int = 2) -> TransformedEnv:
@@ -306,11 +313,16 @@ class TinyBeliefEnv(EnvBase):
 def test_both_transforms_on_a_foreign_env():
     env = TransformedEnv(
         TinyBeliefEnv(),
-        Compose(GlobalMapTransform(size=8, encoding="layers"), APFRewardTransform(theta=0.1)),
+        Compose(
+            GlobalMapTransform(size=8, encoding="layers"),
+            FrontierFieldTransform(SimParams(crop_m=1.0, crop_cells=16)),
+            APFRewardTransform(theta=0.1),
+        ),
     )
     check_env_specs(env)
     td = env.rollout(4)
     assert td["next", "global_map"].shape == (3, 4, 4, 8, 8)
+    assert td["next", "frontier_field"].shape == (3, 4, 1, 16, 16)
     torch.testing.assert_close(td["next", "reward"], 1 + td["next", "apf_reward"])
 
 
@@ -342,6 +354,8 @@ def test_bad_inputs_raise_naming_the_key(belief, pose_, message):
     with pytest.raises(ValueError, match=message):
         GlobalMapTransform()(td.clone())
     with pytest.raises(ValueError, match=message):
+        FrontierFieldTransform(SimParams())(td.clone())
+    with pytest.raises(ValueError, match=message):
         APFRewardTransform()(td.clone())
 
 
@@ -349,6 +363,8 @@ def test_missing_keys_raise_naming_the_key():
     td = TensorDict(belief=torch.zeros(2, 8, 8, dtype=torch.uint8), batch_size=[2])
     with pytest.raises(KeyError, match="'pose'"):
         GlobalMapTransform()(td)
+    with pytest.raises(KeyError, match="'pose'"):
+        FrontierFieldTransform(SimParams())(td)
     td["pose"] = torch.zeros(2, 3)
     td["next"] = TensorDict(reward=torch.zeros(2, 1), batch_size=[2])
     with pytest.raises(KeyError, match="'action'"):

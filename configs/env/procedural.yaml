@@ -14,6 +14,11 @@ max_steps: 200          # episode budget (StepCounter)
 frames: 4               # egocentric frames stacked (CatFrames)
 global_map: true        # seed's global observation (GlobalMapTransform)
 global_encoding: single # single (1 channel) | layers (4 channels)
+frontier_field:         # ours: the way to the nearest frontier (FrontierFieldTransform)
+  enabled: false
+  block: 4              # planning block side, cells (0.25 m at the houseexpo preset)
+  min_frontier_cells: 2 # frontier cells a block needs to count
+  progress_coef: 0.0    # reward += coef * metres the step shortened the way to a frontier
 apf:                    # seed's artificial-potential-field reward, eqs 6-9
   lambda_: 0.0          # 0 turns it off
   theta: 1.0

@@ -14,8 +14,10 @@ from typing import Any
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from explore.envs.factory import OBSERVATION_SETTINGS
+
 #: config entries a checkpoint must agree with to be loaded into a run
-SHAPE_KEYS = ("model", "env.frames", "env.global_map", "env.global_encoding")
+SHAPE_KEYS = ("model", *(f"env.{key}" for key in OBSERVATION_SETTINGS))
 
 
 def shape_config(cfg: DictConfig) -> dict[str, Any]:

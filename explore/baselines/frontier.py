@@ -37,14 +37,6 @@ import torch.nn.functional as F
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
-from explore.baselines.planning import (
-    block_any,
-    block_counts,
-    block_grid_shape,
-    goal_distance,
-    traversable_blocks,
-    wavefront,
-)
 from explore.contract import (
     BELIEF_KEY,
     COLLIDED_KEY,
@@ -61,6 +53,14 @@ from explore.sim.frontier import frontier_mask, gather_windows, label_components
 from explore.sim.geometry import disc_offsets
 from explore.sim.motion import heading_vectors
 from explore.sim.params import SimParams
+from explore.sim.planning import (
+    block_any,
+    block_counts,
+    block_grid_shape,
+    goal_distance,
+    traversable_blocks,
+    wavefront,
+)
 
 
 class FrontierPolicy(TensorDictModuleBase):

@@ -2,14 +2,18 @@
 
 ``GridExplorerEnv`` -> ``StepCounter(max_steps)`` -> ``RewardSum`` (``episode_reward``: the
 area explored so far, m^2) -> ``CatFrames(frames)`` over ``local_map``
--> ``GlobalMapTransform`` (if ``global_map``) -> ``APFRewardTransform`` (if ``apf.lambda_ > 0``)
+-> ``GlobalMapTransform`` (if ``global_map``) -> ``FrontierFieldTransform`` (if
+``frontier_field.enabled``) -> ``APFRewardTransform`` (if ``apf.lambda_ > 0``)
 -> ``CatTensors`` into ``observation [B, frames + C, 64, 64]`` uint8 -> ``ExcludeTransform`` of the
 full-size ``belief`` and the intermediate images, so nothing that stores transitions ever holds a
 full map.
 
 The seed's three variants are one switch each: baseline (``global_map=false``,
-``apf.lambda_=0``), + global observation (``global_map=true``), + APF reward (``apf.lambda_>0``).
+``apf.lambda_=0``), + global observation (``global_map=true``), + APF reward (``apf.lambda_>0``);
+ours adds the frontier field (``frontier_field.enabled=true``), the way to the nearest frontier.
 """
+
+from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import (
@@ -24,14 +28,24 @@ from torchrl.envs import (
 
 from explore.contract import BELIEF_KEY, LOCAL_MAP_KEY
 from explore.envs.grid_explorer import GridExplorerEnv
-from explore.maps import MapSet, make_mapset
+from explore.maps import MapSet, make_mapset, read_ids
 from explore.sim.frontier import update_radius_for
 from explore.sim.params import SimParams
-from explore.transforms import APFRewardTransform, GlobalMapTransform
+from explore.transforms import APFRewardTransform, FrontierFieldTransform, GlobalMapTransform
 
 OBSERVATION_KEY = "observation"
 LOCAL_FRAMES_KEY = "local_frames"
 GLOBAL_MAP_KEY = "global_map"
+FRONTIER_FIELD_KEY = "frontier_field"
+#: the ``env`` entries that decide what the Q-network observes (checkpoints must agree on them)
+OBSERVATION_SETTINGS = (
+    "frames",
+    "global_map",
+    "global_encoding",
+    "frontier_field.enabled",
+    "frontier_field.block",
+    "frontier_field.min_frontier_cells",
+)
 
 
 def sim_params(cfg: DictConfig) -> SimParams:
@@ -43,7 +57,8 @@ def make_maps(cfg: DictConfig, which: str = "train") -> MapSet:
     """The maps of ``env`` (``which="train"``) or of its held-out evaluation set (``"eval"``).
 
     Procedural: ``num_maps`` plans from ``map_seed`` (train) or ``eval_num_maps`` from
-    ``eval_map_seed``. HouseExpo: the ids of ``id_file`` (train) or ``eval_id_file``.
+    ``eval_map_seed``. HouseExpo: the first ``num_maps`` ids of ``id_file`` that are not in
+    ``eval_id_file`` (all of them when null; train), or every id of ``eval_id_file`` (eval).
     """
     params = sim_params(cfg)
     common = dict(cells_per_m=params.cells_per_m, robot_radius_m=params.robot_radius_m)
@@ -54,10 +69,24 @@ def make_maps(cfg: DictConfig, which: str = "train") -> MapSet:
             "procedural", num_maps=cfg.eval_num_maps, seed=cfg.eval_map_seed, **common
         )
     id_file = cfg.id_file if which == "train" else cfg.eval_id_file
+    if not Path(id_file).is_file():
+        raise FileNotFoundError(
+            f"env.{'id_file' if which == 'train' else 'eval_id_file'}: "
+            f"no id file at {Path(id_file).resolve()}"
+        )
+    ids = read_ids(id_file)
+    if which == "train":  # the periodic evaluation's maps are never trained on
+        held_out = set(read_ids(cfg.eval_id_file)) if cfg.eval_id_file else set()
+        ids = [i for i in ids if i not in held_out][: cfg.num_maps]
+        if not ids:
+            raise ValueError(
+                f"env.id_file {id_file}: no training id left once the held-out "
+                f"env.eval_id_file {cfg.eval_id_file} is removed"
+            )
     return make_mapset(
         cfg.source,
         path=cfg.houseexpo_path,
-        id_file=id_file,
+        ids=ids,
         max_side_cells=cfg.max_side_cells,
         on_error="skip",
         **common,
@@ -104,6 +133,18 @@ def make_env(
             )
         )
         images.append(GLOBAL_MAP_KEY)
+    if cfg.frontier_field.enabled:
+        transforms.append(
+            FrontierFieldTransform(
+                params,
+                block=cfg.frontier_field.block,
+                min_frontier_cells=cfg.frontier_field.min_frontier_cells,
+                update_radius_cells=radius,
+                progress_coef=cfg.frontier_field.progress_coef,
+                out_key=FRONTIER_FIELD_KEY,
+            )
+        )
+        images.append(FRONTIER_FIELD_KEY)
     if cfg.apf.lambda_ > 0:
         transforms.append(
             APFRewardTransform(

@@ -21,7 +21,7 @@ from torchrl.envs import EnvBase
 
 from explore.agents.dqn import make_loss, make_q_actor
 from explore.baselines import BASELINES, make_baseline
-from explore.envs.factory import make_env
+from explore.envs.factory import OBSERVATION_SETTINGS, make_env
 from explore.envs.grid_explorer import GridExplorerEnv
 from explore.maps import MapSet
 from explore.sim.params import SimParams
@@ -34,9 +34,9 @@ PolicyFactory = Callable[[int], tuple[TensorDictModuleBase, EnvBase]]
 def load_q_actor(path: str | Path, env_cfg: DictConfig, maps: MapSet, **env_kwargs: Any):
     """The greedy Q-actor of a ``train.py`` checkpoint and its composed env.
 
-    The env is :func:`make_env` with the checkpoint's observation settings (``frames``,
-    ``global_map``, ``global_encoding``) and everything else from ``env_cfg`` (the evaluation's
-    simulator, no APF reward, no early termination).
+    The env is :func:`make_env` with the checkpoint's observation settings
+    (:data:`~explore.envs.factory.OBSERVATION_SETTINGS`) and everything else from ``env_cfg``
+    (the evaluation's simulator, no APF reward, no early termination).
 
     Args:
         path: checkpoint file (``checkpoints/last.pt``), loaded with ``weights_only=True``.
@@ -51,13 +51,13 @@ def load_q_actor(path: str | Path, env_cfg: DictConfig, maps: MapSet, **env_kwar
     if not isinstance(state, dict) or "loss" not in state or "config" not in state:
         raise ValueError(f"{path} is not a checkpoint written by train.py")
     trained = OmegaConf.create(state["config"])
-    env = OmegaConf.to_container(env_cfg, resolve=True)
-    for key in ("frames", "global_map", "global_encoding"):
-        env[key] = trained.env[key]
+    env = OmegaConf.create(OmegaConf.to_container(env_cfg, resolve=True))
+    for key in OBSERVATION_SETTINGS:
+        OmegaConf.update(env, key, OmegaConf.select(trained.env, key, default=None))
     trained_sim = dict(trained.env.sim, coverage_threshold=None)
     if trained_sim != dict(env["sim"], coverage_threshold=None):
         logger.warning("%s was trained with other simulator settings: %s", path, trained_sim)
-    env_obj = make_env(OmegaConf.create(env), maps, keep_belief=True, **env_kwargs)
+    env_obj = make_env(env, maps, keep_belief=True, **env_kwargs)
     actor = make_q_actor(trained.model, env_obj)
     loss, _ = make_loss(trained.loss, actor)
     loss.load_state_dict(state["loss"])
@@ -70,6 +70,7 @@ def eval_env_config(env_cfg: DictConfig, steps: int) -> DictConfig:
     env = OmegaConf.to_container(env_cfg, resolve=True)
     env["sim"]["coverage_threshold"] = None
     env["apf"]["lambda_"] = 0.0
+    env["frontier_field"]["progress_coef"] = 0.0
     env["max_steps"] = steps
     return OmegaConf.create(env)
 

@@ -2,6 +2,7 @@
 writes these keys (see :mod:`explore.contract`)."""
 
 from explore.transforms.apf import APFRewardTransform
+from explore.transforms.frontier_field import FrontierFieldTransform
 from explore.transforms.global_map import LAYERS, GlobalMapTransform
 
-__all__ = ["LAYERS", "APFRewardTransform", "GlobalMapTransform"]
+__all__ = ["LAYERS", "APFRewardTransform", "FrontierFieldTransform", "GlobalMapTransform"]

@@ -1,7 +1,8 @@
 """Batched path planning on a coarse grid of the known map, in torch (no loop over the batch).
 
-The planners of :mod:`explore.baselines.frontier` work on **blocks** of ``block x block`` map
-cells (4 cells = 0.25 m at the ``houseexpo`` preset). A block is *traversable* when it holds a
+The frontier planners (:mod:`explore.baselines.frontier`) and the frontier field
+(:mod:`explore.transforms.frontier_field`) work on **blocks** of ``block x block`` map cells
+(4 cells = 0.25 m at the ``houseexpo`` preset). A block is *traversable* when it holds a
 known free cell where the robot disc touches no known occupied cell (obstacles inflated by the
 robot radius, exactly, at the map's resolution); unknown cells do not block planning, the
 executor of the policies refuses moves into them.
@@ -129,25 +130,46 @@ def wavefront(
 
     Returns:
         ``[B, h, w]`` float32, ``inf`` where unreached (and on non-traversable, non-source blocks).
+
+    Rows that stop leave the sweeps (their distances are final), so a batch costs about the sum
+    of its rows' path lengths, not the longest times the batch size; a row's result never
+    depends on the batch.
     """
     num, height, width = sources.shape
+    device = sources.device
     max_sweeps = max_sweeps if max_sweeps is not None else 4 * (height + width)
-    passable = traversable | sources
-    distance = torch.where(sources, 0.0, math.inf)
-    remaining = torch.full((num,), extra_sweeps, device=sources.device)
-    active = torch.ones(num, dtype=torch.bool, device=sources.device)
+    out = torch.where(sources, 0.0, math.inf)
+    rows = torch.arange(num, device=device)  # the rows still sweeping
+    distance, passable = out, traversable | sources
+    if stop_at is not None:
+        # the stop blocks as flat indices into the rows' grids, and the row each belongs to
+        stop_row, stop_flat = stop_at.flatten(1).nonzero(as_tuple=True)
+        remaining = torch.full((num,), extra_sweeps, device=device)
     for _ in range(max_sweeps):
-        # rows that stopped keep their distances: a row's result never depends on the batch
-        new = torch.where(passable & active[:, None, None], relax(distance), distance)
+        new = torch.where(passable, relax(distance), distance)
         active = (new != distance).flatten(1).any(1)
         distance = new
         if stop_at is not None:
-            hit = (torch.isfinite(new) & stop_at).flatten(1).any(1)
+            reached = torch.isfinite(distance.view(-1)[stop_row * height * width + stop_flat])
+            hit = torch.zeros(len(rows), dtype=torch.bool, device=device)
+            hit.index_put_((stop_row,), reached, accumulate=True)
             remaining -= hit.to(remaining.dtype)
             active &= remaining >= 0
+        if bool(active.all()):
+            continue
+        out[rows] = distance
         if not bool(active.any()):
-            break
-    return distance
+            return out
+        keep = active.nonzero().squeeze(1)
+        rows, distance, passable = rows[keep], distance[keep], passable[keep]
+        if stop_at is not None:
+            remaining = remaining[keep]
+            position = torch.full((len(active),), -1, dtype=torch.int64, device=device)
+            position[keep] = torch.arange(len(keep), device=device)
+            kept = position[stop_row] >= 0
+            stop_row, stop_flat = position[stop_row[kept]], stop_flat[kept]
+    out[rows] = distance
+    return out
 
 
 def goal_distance(distance: torch.Tensor) -> torch.Tensor:
