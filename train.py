@@ -63,7 +63,9 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         greedy.load_state_dict(state["exploration"])
         frames, updates = state["frames"], state["updates"]
         torch.set_rng_state(state["rng"])
-    init_random = cfg.init_random_frames if frames == 0 else 0
+    # The collector's random actions ignore action masks, and a masked action's Q-value is the
+    # lowest float: with a masking actor the first frames come from epsilon-greedy at eps_init.
+    init_random = cfg.init_random_frames if frames == 0 and not cfg.model.action_mask else 0
     collector = make_collector(
         cfg.collector,
         env_fn,

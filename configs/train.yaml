@@ -14,7 +14,7 @@ defaults:
 seed: 0
 threads: 2                  # torch.set_num_threads
 total_frames: 600_000       # env steps collected (all robots)
-init_random_frames: 10_240  # uniform random actions before learning starts
+init_random_frames: 10_240  # no learning before; uniform random actions (eps_init with model.action_mask)
 updates_per_batch: 24       # gradient steps per collected batch of 1024 frames (replay ratio)
 exploration:
   eps_init: 1.0

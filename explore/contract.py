@@ -19,7 +19,10 @@ Keys written by :class:`explore.envs.GridExplorerEnv` and read by the transforms
   facing up (towards crop row 0);
 * ``coverage``: ``[*B, 1]`` float32 known free cells / free cells of the start's free component;
 * ``collided``: ``[*B, 1]`` bool, the last forward move was blocked;
-* ``map_index``: ``[*B, 1]`` int64, which map of the env's MapSet the row explores.
+* ``map_index``: ``[*B, 1]`` int64, which map of the env's MapSet the row explores;
+* ``action_mask``: ``[*B, 3]`` bool, the actions worth taking: ``FORWARD`` is False when the
+  move would hit a cell the belief already knows to be occupied (turns are always True);
+  TorchRL's ``QValueActor`` / ``EGreedyModule`` take it as ``action_mask_key``.
 
 Reset requests: ``start_map`` and ``start_seed``, ``[*B, 1]`` int64 entries of a reset
 tensordict (or ``GridExplorerEnv.request_starts`` through wrappers such as ``TransformedEnv``,
@@ -39,6 +42,7 @@ LOCAL_MAP_KEY: Final = "local_map"
 COVERAGE_KEY: Final = "coverage"
 COLLIDED_KEY: Final = "collided"
 MAP_INDEX_KEY: Final = "map_index"
+ACTION_MASK_KEY: Final = "action_mask"
 START_MAP_KEY: Final = "start_map"
 START_SEED_KEY: Final = "start_seed"
 IS_INIT_KEY: Final = "is_init"  # TorchRL's InitTracker: the first step of an episode

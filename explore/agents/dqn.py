@@ -20,12 +20,15 @@ from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
 from explore.agents.qnet import QNetwork
 from explore.agents.replay import CompactTransitions
+from explore.contract import ACTION_MASK_KEY
 
 OBSERVATION_KEY = "observation"
 
 
 def make_q_actor(cfg: DictConfig, env: EnvBase) -> QValueActor:
-    """The greedy Q-value actor: ``observation`` -> ``action``, ``action_value``."""
+    """The greedy Q-value actor: ``observation`` -> ``action``, ``action_value``; with
+    ``cfg.action_mask`` it never picks an action the env's ``action_mask`` rules out (nor does
+    Double DQN's choice of the next action, which goes through the same actor)."""
     channels = env.observation_spec[OBSERVATION_KEY].shape[-3]
     net = QNetwork(
         in_channels=channels,
@@ -38,18 +41,21 @@ def make_q_actor(cfg: DictConfig, env: EnvBase) -> QValueActor:
         TensorDictModule(net, in_keys=[OBSERVATION_KEY], out_keys=["action_value"]),
         in_keys=["action_value"],
         spec=env.action_spec_unbatched,
+        action_mask_key=ACTION_MASK_KEY if cfg.action_mask else None,
     )
 
 
 def make_explorer(
     cfg: DictConfig, actor: QValueActor, env: EnvBase
 ) -> tuple[TensorDictSequential, EGreedyModule]:
-    """``actor`` followed by epsilon-greedy, annealed linearly over ``cfg.annealing_frames``."""
+    """``actor`` followed by epsilon-greedy, annealed linearly over ``cfg.annealing_frames``;
+    random actions respect the actor's action mask."""
     greedy = EGreedyModule(
         env.action_spec_unbatched,
         eps_init=cfg.eps_init,
         eps_end=cfg.eps_end,
         annealing_num_steps=cfg.annealing_frames,
+        action_mask_key=actor.module[-1].action_mask_key,  # the QValueModule's
     )
     return TensorDictSequential(actor, greedy), greedy
 

@@ -22,6 +22,8 @@ from torchrl.envs.transforms import Transform
 
 _KEPT = (
     "action",
+    "action_mask",  # Double DQN's next action respects the mask
+    ("next", "action_mask"),
     "steps_to_next_obs",  # n-step returns (torchrl.data.postprocs.MultiStep)
     ("next", "reward"),
     ("next", "done"),

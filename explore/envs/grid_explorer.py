@@ -11,13 +11,15 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
-from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
 from explore.contract import (
+    ACTION_MASK_KEY,
     BELIEF_KEY,
     COLLIDED_KEY,
     COVERAGE_KEY,
+    FORWARD,
     LOCAL_MAP_KEY,
     MAP_INDEX_KEY,
     NUM_ACTIONS,
@@ -32,7 +34,7 @@ from explore.sim.belief import scan
 from explore.sim.egocentric import crop_offsets, egocentric_crop
 from explore.sim.geometry import disc_offsets
 from explore.sim.grid import cell_of, flat_offsets, locate_windows
-from explore.sim.motion import move
+from explore.sim.motion import forward_known_blocked, move
 from explore.sim.params import SimParams
 from explore.sim.raycast import laser_tables
 from explore.sim.render import render_frame
@@ -51,8 +53,9 @@ class GridExplorerEnv(EnvBase):
         seed: seed of the env's generator (maps and starts drawn at reset).
 
     Observations (see :mod:`explore.contract`): ``belief [B, H, W]`` uint8 over the map canvas,
-    ``pose [B, 3]``, ``local_map [B, 1, C, C]``, ``coverage [B, 1]``, ``collided [B, 1]``, and
-    ``map_index [B, 1]`` (which map of ``maps`` each row explores). Reward: newly known area in
+    ``pose [B, 3]``, ``local_map [B, 1, C, C]``, ``coverage [B, 1]``, ``collided [B, 1]``,
+    ``map_index [B, 1]`` (which map of ``maps`` each row explores) and ``action_mask [B, 3]``
+    (forward masked when the belief shows it would collide). Reward: newly known area in
     m^2. ``terminated`` when coverage reaches ``params.coverage_threshold`` (never if it is
     None); the env never truncates (add ``StepCounter`` for a step budget).
 
@@ -127,6 +130,9 @@ class GridExplorerEnv(EnvBase):
                 POSE_KEY: Unbounded((num, 3), dtype=torch.float32, device=self.device),
                 COVERAGE_KEY: Bounded(0.0, 1.0, (num, 1), dtype=torch.float32, device=self.device),
                 COLLIDED_KEY: Categorical(2, (num, 1), dtype=torch.bool, device=self.device),
+                ACTION_MASK_KEY: Binary(
+                    NUM_ACTIONS, (num, NUM_ACTIONS), device=self.device, dtype=torch.bool
+                ),
                 MAP_INDEX_KEY: Bounded(
                     0, len(self.maps) - 1, (num, 1), dtype=torch.int64, device=self.device
                 ),
@@ -277,8 +283,18 @@ class GridExplorerEnv(EnvBase):
         threshold = self.params.coverage_threshold
         terminated = (coverage >= (threshold if threshold is not None else torch.inf))[:, None]
         heading_rad = self._heading.to(torch.float32) * self.params.turn_rad
+        action_mask = torch.ones(num, 3, dtype=torch.bool, device=self.device)
+        action_mask[:, FORWARD] = ~forward_known_blocked(
+            self._belief.view(-1),
+            self._position,
+            self._heading,
+            self._disc,
+            self.grid_shape,
+            self.params,
+        )
         out = {
             BELIEF_KEY: self._canvas(self._belief).clone(),
+            ACTION_MASK_KEY: action_mask,
             LOCAL_MAP_KEY: crop,
             POSE_KEY: torch.cat([self._position - self.margin, heading_rad[:, None]], dim=-1),
             COVERAGE_KEY: coverage[:, None],

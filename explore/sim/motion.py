@@ -40,6 +40,40 @@ def disc_blocked(
     return (world_flat.index_select(0, cells_flat) == OCCUPIED).view(batch, k, -1).any(-1)
 
 
+def forward_substeps(
+    position: torch.Tensor, heading_idx: torch.Tensor, params: SimParams
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The forward move of every robot and the positions it is checked at.
+
+    Args:
+        position: ``[B, 2]`` float32 ``(row, col)`` in cells.
+        heading_idx: ``[B]`` int64.
+
+    Returns:
+        the move ``[B, 2]`` (cells) and the ``K`` sub-step positions ``[B, K, 2]``, at most one
+        robot radius apart, the last one the full move.
+    """
+    num_sub = max(1, math.ceil(params.forward_cells / params.robot_radius_cells - 1e-9))
+    fractions = torch.arange(1, num_sub + 1, device=position.device) / num_sub
+    step = heading_vectors(heading_idx, params) * params.forward_cells
+    return step, position[:, None, :] + fractions[None, :, None] * step[:, None, :]
+
+
+def forward_known_blocked(
+    belief_flat: torch.Tensor,
+    position: torch.Tensor,
+    heading_idx: torch.Tensor,
+    disc: torch.Tensor,
+    grid_shape: tuple[int, int],
+    params: SimParams,
+) -> torch.Tensor:
+    """``[B]`` bool: the forward move would collide with a cell the belief already knows to be
+    occupied (at one of its sub-steps). Unknown cells never block: the move may still collide
+    with what is not seen yet. Arguments as :func:`move`, with padded beliefs for worlds."""
+    _, candidates = forward_substeps(position, heading_idx, params)
+    return disc_blocked(belief_flat, candidates, disc, grid_shape).any(1)
+
+
 def move(
     world_flat: torch.Tensor,
     position: torch.Tensor,
@@ -65,10 +99,8 @@ def move(
     Returns:
         new position ``[B, 2]``, new heading index ``[B]``, collided ``[B]`` bool.
     """
-    num_sub = max(1, math.ceil(params.forward_cells / params.robot_radius_cells - 1e-9))
-    fractions = torch.arange(1, num_sub + 1, device=position.device) / num_sub
-    step = heading_vectors(heading_idx, params) * params.forward_cells
-    candidates = position[:, None, :] + fractions[None, :, None] * step[:, None, :]
+    step, candidates = forward_substeps(position, heading_idx, params)
+    num_sub = candidates.shape[1]
     blocked = disc_blocked(world_flat, candidates, disc, grid_shape)
     free_steps = torch.cumprod(~blocked, dim=1).sum(1)
     forward = action == FORWARD

@@ -11,9 +11,11 @@ facing up):
   of the known map (robot disc free of known obstacles) gives each block its path length ``d``
   to the nearest frontier, and ``d0`` is the robot's;
 * each pixel of the ``[*B, 1, C, C]`` uint8 image shows the block of its map cell:
-  ``FRONTIER = 3`` (a frontier block), ``CLOSER = 2`` (``d < d0``: a step this way shortens the
-  path), ``REACHABLE = 1`` (a known path to a frontier, not shorter), ``0`` otherwise (walls,
-  unknown or unreached blocks, outside the map; everything when no frontier is reachable).
+  ``FRONTIER = 4`` (a frontier block), ``PATH = 3`` (the way itself: from the robot's block,
+  steepest descent of ``d`` over 8-neighbours, as far as the crop reaches), ``CLOSER = 2``
+  (``d < d0``: nearer the frontier than the robot), ``REACHABLE = 1`` (a known way to a
+  frontier, not shorter), ``0`` otherwise (walls, unknown or unreached blocks, outside the map;
+  everything when no frontier is reachable).
 
 The wavefront stops about 1 m of sweeps after it reaches the robot's block: the blocks on a
 shorter way than the robot's are settled by then (near the robot, where the image looks), and
@@ -22,8 +24,8 @@ nearest frontier, not the house's size. Blocks are 4 cells (0.25 m) at the ``hou
 preset: a block is traversable when the robot disc fits at one of its cells, and two such
 cells in neighbouring 4-cell blocks are at most 7 cells apart, less than a wall plus the
 robot's clearance on both of its sides (2 + 2 x 3.2 cells), so ways do not leak through walls;
-8-cell blocks would leak. Two bits a pixel: the replay memory stores it as cheaply as a local
-frame.
+8-cell blocks would leak. Values 0-4 fit the replay memory's 4 bits a pixel of the
+non-frame channels.
 
 Incremental state: with ``update_radius_cells`` set, the frontier and traversable blocks of
 each row are kept between steps and refreshed only around the robot
@@ -58,7 +60,8 @@ from explore.transforms.global_map import check_belief_pose, reset_rows
 
 REACHABLE = 1
 CLOSER = 2
-FRONTIER = 3
+PATH = 3
+FRONTIER = 4
 
 
 def field_blocks(
@@ -179,6 +182,11 @@ def field_image(
     code = torch.zeros_like(distance, dtype=torch.uint8)
     code[torch.isfinite(distance)] = REACHABLE
     code[distance < d0[:, None, None]] = CLOSER
+    reach = params.crop_cells / 2 * params.crop_scale * math.sqrt(2)
+    path = descent_path(distance, pose, block, math.ceil(reach / block))
+    on_way = torch.isfinite(d0)  # rows with a reachable frontier
+    flat_code = code.view(num, -1)
+    flat_code[on_way] = flat_code[on_way].scatter(1, path[on_way], PATH)
     code[frontier] = FRONTIER
     # each crop pixel's map cell, then its block; cells off the map read 0
     cell = cell_of(pose[:, :2])
@@ -191,6 +199,46 @@ def field_image(
     flat = torch.where(inside, flat, 0) + rows[:, None, None] * (blocks_h * blocks_w)
     image = code.view(-1).index_select(0, flat.view(-1)).view(flat.shape)
     return image.masked_fill_(~inside, 0)[:, None]
+
+
+def descent_path(
+    distance: torch.Tensor, pose: torch.Tensor, block: int, length: int
+) -> torch.Tensor:
+    """The first ``length`` blocks of each robot's way to the nearest frontier: from its block,
+    step after step to the 8-neighbour on a shortest way (least distance plus step length, so
+    a straight step wins a tie with a diagonal one) while that shortens the distance.
+
+    Args:
+        distance: ``[N, h, w]`` float32 (:func:`field_distances`).
+        pose: ``[N, 3]`` float32 poses.
+
+    Returns:
+        ``[N, length + 1]`` int64 flat block indices (``row * w + col``) of the path, robot's
+        block first; a path that ends early repeats its last block.
+    """
+    num, height, width = distance.shape
+    device = distance.device
+    padded = torch.nn.functional.pad(distance, (1, 1, 1, 1), value=math.inf).view(num, -1)
+    side = width + 2
+    moves = torch.tensor(
+        [-side - 1, -side, -side + 1, -1, 1, side - 1, side, side + 1], device=device
+    )
+    block_rc = _block_of(pose, (height, width), block)
+    at = (block_rc[:, 0] + 1) * side + block_rc[:, 1] + 1  # flat index into the padded grid
+    value = distance_at(distance, pose, block)
+    path = [at]
+    lengths = torch.tensor([math.sqrt(2), 1, math.sqrt(2), 1, 1, math.sqrt(2), 1, math.sqrt(2)])
+    lengths = lengths.to(device)
+    for _ in range(length):
+        neighbours = padded.gather(1, at[:, None] + moves)
+        which = (neighbours + lengths).argmin(1)  # on a shortest way: d(next) + edge = d(here)
+        best = neighbours.gather(1, which[:, None]).squeeze(1)
+        shorter = best < value
+        at = torch.where(shorter, at + moves[which], at)
+        value = torch.where(shorter, best, value)
+        path.append(at)
+    flat = torch.stack(path, dim=1)
+    return (flat // side - 1) * width + flat % side - 1
 
 
 def sweeps_after_robot(params: SimParams, block: int) -> int:

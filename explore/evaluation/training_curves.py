@@ -1,0 +1,132 @@
+"""Training curves of several runs side by side: the seed's ablation (its Fig. 6), our way.
+
+``train.py`` logs a greedy evaluation on held-out maps every ``eval.interval_frames``
+(``eval/coverage_auc``: mean coverage over the episode; ``eval/coverage_200``: coverage at its
+end) through TorchRL's CSV logger, under ``<run>/<experiment>/scalars/eval/<name>.csv`` as
+``frames,value`` rows. This module groups runs by label (one run per seed), plots each label's
+mean over seeds against frames with the seeds' range as a band, and tabulates, per label, the
+final and the best evaluation (mean and standard deviation over seeds).
+
+    python -m explore.evaluation.training_curves --out docs/results/ablation \\
+        Baseline=runs/base_s0,runs/base_s1 "+ global observation"=runs/glob_s0 ...
+"""
+
+import argparse
+import csv
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+from matplotlib.figure import Figure
+
+METRICS = {"coverage_auc": "AUC (mean coverage over 200 steps)", "coverage_200": "coverage@200"}
+
+
+def read_curve(run_dir: str | Path, metric: str, experiment: str = "dqn") -> np.ndarray:
+    """``[K, 2]`` float64 ``(frames, value)`` rows of one run's ``eval/<metric>`` log.
+
+    Raises:
+        FileNotFoundError: the run has no such log (names the path looked at).
+    """
+    path = Path(run_dir) / experiment / "scalars" / "eval" / f"{metric}.csv"
+    if not path.is_file():
+        raise FileNotFoundError(f"no evaluation log at {path} (is {run_dir} a train.py run?)")
+    with path.open() as f:
+        rows = [(float(frames), float(value)) for frames, value in csv.reader(f) if frames]
+    curve = np.array(sorted(dict(rows).items()))  # one value per frame count (the last logged)
+    if curve.size == 0:
+        raise ValueError(f"{path} holds no evaluation yet")
+    return curve
+
+
+def _aligned(curves: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Frames common to every seed's curve and ``[seeds, K]`` values there."""
+    frames = sorted(set.intersection(*(set(c[:, 0]) for c in curves)))
+    values = np.array([[dict(map(tuple, c))[f] for f in frames] for c in curves])
+    return np.array(frames), values
+
+
+def summarise_runs(runs: Mapping[str, Sequence[str | Path]], metric: str) -> list[dict]:
+    """Per label: seeds, frames of the last evaluation, final and best values (mean, std)."""
+    rows = []
+    for label, dirs in runs.items():
+        curves = [read_curve(d, metric) for d in dirs]
+        final = np.array([c[-1, 1] for c in curves])
+        best = np.array([c[:, 1].max() for c in curves])
+        rows.append(
+            dict(
+                label=label,
+                seeds=len(curves),
+                frames=int(min(c[-1, 0] for c in curves)),
+                final_mean=final.mean(),
+                final_std=final.std(),
+                best_mean=best.mean(),
+                best_std=best.std(),
+            )
+        )
+    return rows
+
+
+def markdown(rows: Sequence[dict], metric: str) -> str:
+    """The table of :func:`summarise_runs` as Markdown."""
+    name = METRICS.get(metric, metric)
+    lines = [
+        f"| run | seeds | frames | final {name} | best {name} |",
+        "|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['label']} | {r['seeds']} | {r['frames']:,} | "
+            f"{r['final_mean']:.3f} ± {r['final_std']:.3f} | "
+            f"{r['best_mean']:.3f} ± {r['best_std']:.3f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def plot_runs(runs: Mapping[str, Sequence[str | Path]], metric: str, path: Path) -> None:
+    """Mean over seeds against frames per label, the seeds' min-max as a band (PNG)."""
+    fig = Figure(figsize=(7, 4.5), dpi=120)
+    ax = fig.subplots()
+    for label, dirs in runs.items():
+        frames, values = _aligned([read_curve(d, metric) for d in dirs])
+        (line,) = ax.plot(frames, values.mean(0), marker=".", label=f"{label} ({len(dirs)})")
+        if len(dirs) > 1:
+            ax.fill_between(
+                frames, values.min(0), values.max(0), color=line.get_color(), alpha=0.2, lw=0
+            )
+    ax.set_xlabel("frames (env steps, all robots)")
+    ax.set_ylabel(f"greedy {METRICS.get(metric, metric)}, held-out maps")
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="upper left", title="run (seeds)")
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def _parse_runs(specs: Sequence[str]) -> dict[str, list[str]]:
+    runs = {}
+    for spec in specs:
+        label, sep, dirs = spec.partition("=")
+        if not sep or not dirs:
+            raise SystemExit(f"expected LABEL=RUN_DIR[,RUN_DIR...], got {spec!r}")
+        runs[label] = dirs.split(",")
+    return runs
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("runs", nargs="+", help="LABEL=RUN_DIR[,RUN_DIR...] (one dir per seed)")
+    parser.add_argument("--out", required=True, help="output prefix: <out>_<metric>.png / .md")
+    args = parser.parse_args(argv)
+    runs = _parse_runs(args.runs)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    for metric in METRICS:
+        plot_runs(runs, metric, out.with_name(f"{out.name}_{metric}.png"))
+        table = markdown(summarise_runs(runs, metric), metric)
+        out.with_name(f"{out.name}_{metric}.md").write_text(table)
+        print(table)
+
+
+if __name__ == "__main__":
+    main()

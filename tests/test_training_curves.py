@@ -1,0 +1,37 @@
+"""The ablation report: training curves of several runs, grouped by label over seeds."""
+
+import pytest
+
+from explore.evaluation.training_curves import main, read_curve, summarise_runs
+
+
+def fake_run(root, name, values, metric="coverage_auc"):
+    path = root / name / "dqn" / "scalars" / "eval"
+    path.mkdir(parents=True)
+    rows = "".join(f"{25_000 * (i + 1)},{v}\n" for i, v in enumerate(values))
+    (path / f"{metric}.csv").write_text(rows)
+    (path / "coverage_200.csv").write_text(rows)
+    return str(root / name)
+
+
+def test_seeds_are_grouped_final_and_best_are_their_mean(tmp_path):
+    a0 = fake_run(tmp_path, "a0", [0.1, 0.5, 0.3])
+    a1 = fake_run(tmp_path, "a1", [0.2, 0.4, 0.5])
+    b0 = fake_run(tmp_path, "b0", [0.3, 0.6])
+    rows = summarise_runs({"A": [a0, a1], "B": [b0]}, "coverage_auc")
+    assert rows[0]["seeds"] == 2 and rows[0]["frames"] == 75_000
+    assert rows[0]["final_mean"] == pytest.approx(0.4)
+    assert rows[0]["best_mean"] == pytest.approx(0.5)  # (0.5 + 0.5) / 2
+    assert rows[1]["final_mean"] == pytest.approx(0.6) and rows[1]["final_std"] == 0
+
+
+def test_cli_writes_plots_and_tables(tmp_path, capsys):
+    a0 = fake_run(tmp_path, "a0", [0.1, 0.5])
+    main(["--out", str(tmp_path / "out" / "abl"), f"A={a0}"])
+    assert (tmp_path / "out" / "abl_coverage_auc.png").stat().st_size > 0
+    assert "| A | 1 | 50,000 | 0.500" in (tmp_path / "out" / "abl_coverage_200.md").read_text()
+
+
+def test_a_run_without_evaluations_is_named(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no evaluation log at .*nothing"):
+        read_curve(tmp_path / "nothing", "coverage_auc")
