@@ -7,7 +7,8 @@
 
 Collect with TorchRL's collector, extend the prioritized buffer, sample, Double DQN loss,
 gradient step, write |TD error| back as priorities, update the target, anneal epsilon and beta,
-evaluate greedily on held-out maps, checkpoint. Components come from ``explore.agents.dqn``.
+evaluate greedily on held-out maps, checkpoint (``last.pt``, and ``best.pt`` at the best
+held-out AUC so far). Components come from ``explore.agents.dqn``.
 """
 
 import time
@@ -118,6 +119,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         frames // cfg.checkpoint.interval_frames + 1
     ) * cfg.checkpoint.interval_frames
     figures: dict = {}
+    best_auc = -1.0
     bar = tqdm(total=cfg.total_frames, initial=frames, unit="frame", desc="train")
     start, start_frames = time.perf_counter(), frames
     for data in collector:
@@ -150,6 +152,9 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         )
         if frames >= next_eval:
             fresh.update(evaluate())
+            if fresh["eval/coverage_auc"] > best_auc:  # model selection on held-out maps
+                best_auc = fresh["eval/coverage_auc"]
+                checkpoint("best.pt")
             next_eval += cfg.eval.interval_frames
         if frames >= next_checkpoint:
             checkpoint("last.pt")

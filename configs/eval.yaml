@@ -3,12 +3,14 @@
 #   python eval.py                                    # baselines on 32 held-out procedural plans
 #   python eval.py env=houseexpo maps.id_file=../shared/houseexpo/small_medium_test_100.txt
 #   python eval.py 'policies=[nearest_frontier,outputs/.../checkpoints/last.pt]'
+# dqn_houseexpo is the policy shipped in explore/policies/ (see its model card there).
 defaults:
   - env: procedural         # map source and simulator (the training groups; sim is shared by all)
   - _self_
 
-# baseline names (random, nearest_frontier, info_gain_frontier) or train.py checkpoint paths
-policies: [random, nearest_frontier, info_gain_frontier]
+# baseline names (random, nearest_frontier, info_gain_frontier), shipped policy names
+# (dqn_houseexpo) or paths of train.py checkpoints / exported policies
+policies: [dqn_houseexpo, nearest_frontier, info_gain_frontier, random]
 baselines:                  # keyword arguments of each baseline (explore/baselines)
   random:
     seed: 0
@@ -33,7 +35,7 @@ device: cpu
 threads: 2                  # torch.set_num_threads
 output_dir: null            # null: the Hydra run dir
 gif:
-  policy: nearest_frontier  # whose episode to draw (null: no GIF)
+  policy: dqn_houseexpo     # whose episode to draw (null: no GIF)
   map: 0                    # position of the map in the evaluated list
   fps: 8
   scale: 2                  # pixels per cell

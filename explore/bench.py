@@ -7,7 +7,8 @@ Figures (one JSON object on stdout, progress on stderr):
   uniform random actions; ``reset_ms`` for a full reset and ``partial_reset_ms`` for one row;
   ``state_bytes_per_env`` for the env's own tensors per batch row.
 * ``full_env``: the composed training env of ``configs/env/procedural.yaml`` (CatFrames,
-  GlobalMapTransform and APFRewardTransform on, ``apf.lambda_=1``) at B=256.
+  GlobalMapTransform and APFRewardTransform on, ``apf.lambda_=1``) at B=256;
+  ``full_env_frontier_field`` the same with the FrontierFieldTransform and its progress reward.
 * ``training``: the default ``configs/train.yaml`` loop (collector, prioritized replay,
   Double DQN updates) for a few batches after warm-up: frames collected per second (collection
   only), gradient updates per second, and replay bytes per stored transition.
@@ -102,13 +103,19 @@ def _train_config(overrides: list[str]):
         return compose(config_name="train", overrides=overrides)
 
 
-def bench_full_env(num: int, steps: int, device: str) -> dict:
-    """Steps/s of the composed training env with every transform on."""
-    cfg = _train_config([f"env.num_envs={num}", "env.apf.lambda_=1.0", f"env.device={device}"])
+#: the frontier field and its progress reward (the shipped policy's observation and reward)
+FIELD_OVERRIDES = ["env.frontier_field.enabled=true", "env.frontier_field.progress_coef=1.0"]
+
+
+def bench_full_env(num: int, steps: int, device: str, overrides: tuple[str, ...] = ()) -> dict:
+    """Steps/s of the composed training env with the seed's transforms on, plus ``overrides``."""
+    cfg = _train_config(
+        [f"env.num_envs={num}", "env.apf.lambda_=1.0", f"env.device={device}", *overrides]
+    )
     env = make_env(cfg.env, procedural_mapset(64, seed=0), seed=0)
     seconds = _timed_steps(env, steps)
     result = {"steps_per_s": round(num / seconds), "step_ms": round(seconds * 1e3, 3)}
-    print(f"full env {device} B={num}: {result}", file=sys.stderr)
+    print(f"full env {device} B={num} {' '.join(overrides)}: {result}", file=sys.stderr)
     return result
 
 
@@ -173,6 +180,10 @@ def main(argv: list[str] | None = None) -> dict:
         },
         "base_env": {d: bench_base_env(maps, args.batch_sizes, args.steps, d) for d in devices},
         "full_env": {d: bench_full_env(args.full_env_batch, args.steps, d) for d in devices},
+        "full_env_frontier_field": {
+            d: bench_full_env(args.full_env_batch, args.steps, d, tuple(FIELD_OVERRIDES))
+            for d in devices
+        },
     }
     if args.train_batches:
         report["training"] = bench_training(args.train_batches)

@@ -36,6 +36,7 @@ def tiny_eval(tmp_path: Path, name: str, policies: list[str]) -> dict:
         "threads=1",
         f"policies=[{','.join(policies)}]",
         "gif.map=2",
+        "gif.policy=nearest_frontier",
     ]
     with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
         cfg = compose(config_name="eval", overrides=overrides)

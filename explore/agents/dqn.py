@@ -41,7 +41,7 @@ def make_q_actor(cfg: DictConfig, env: EnvBase) -> QValueActor:
         TensorDictModule(net, in_keys=[OBSERVATION_KEY], out_keys=["action_value"]),
         in_keys=["action_value"],
         spec=env.action_spec_unbatched,
-        action_mask_key=ACTION_MASK_KEY if cfg.action_mask else None,
+        action_mask_key=ACTION_MASK_KEY if cfg.get("action_mask", False) else None,
     )
 
 

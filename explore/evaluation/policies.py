@@ -1,7 +1,8 @@
 """The policies an evaluation compares, each with the env it acts in, over one shared map set.
 
-A policy is named by a string: a baseline name (:data:`explore.baselines.BASELINES`) or the path
-of a checkpoint written by ``train.py``. Baselines act in the bare
+A policy is named by a string: a baseline name (:data:`explore.baselines.BASELINES`), a shipped
+policy (:data:`explore.policies.SHIPPED`) or the path of a checkpoint written by ``train.py`` or
+of an exported policy. Baselines act in the bare
 :class:`~explore.envs.GridExplorerEnv` (they read ``belief`` and ``pose``); a learned policy acts
 in the composed env of its training config (frames, global map: :func:`explore.envs.factory.
 make_env`) with ``belief`` kept. Every env is built over the same :class:`~explore.maps.MapSet`
@@ -24,6 +25,7 @@ from explore.baselines import BASELINES, make_baseline
 from explore.envs.factory import OBSERVATION_SETTINGS, make_env
 from explore.envs.grid_explorer import GridExplorerEnv
 from explore.maps import MapSet
+from explore.policies import POLICY_FORMAT, SHIPPED, resolve_policy
 from explore.sim.params import SimParams
 
 logger = logging.getLogger(__name__)
@@ -39,7 +41,8 @@ def load_q_actor(path: str | Path, env_cfg: DictConfig, maps: MapSet, **env_kwar
     (the evaluation's simulator, no APF reward, no early termination).
 
     Args:
-        path: checkpoint file (``checkpoints/last.pt``), loaded with ``weights_only=True``.
+        path: checkpoint file (``checkpoints/last.pt``), exported policy file or shipped policy
+            name (:mod:`explore.policies`), loaded with ``weights_only=True``.
         env_cfg: the evaluation's ``env`` config.
         maps: the evaluation's maps.
         env_kwargs: ``num_envs``, ``device``, ``seed`` for :func:`make_env`.
@@ -47,9 +50,11 @@ def load_q_actor(path: str | Path, env_cfg: DictConfig, maps: MapSet, **env_kwar
     Returns:
         ``(actor, env)``.
     """
+    path = resolve_policy(str(path))
     state = torch.load(path, map_location="cpu", weights_only=True)
-    if not isinstance(state, dict) or "loss" not in state or "config" not in state:
-        raise ValueError(f"{path} is not a checkpoint written by train.py")
+    exported = isinstance(state, dict) and state.get("format") == POLICY_FORMAT
+    if not exported and (not isinstance(state, dict) or {"loss", "config"} - state.keys()):
+        raise ValueError(f"{path} is neither a train.py checkpoint nor an exported policy")
     trained = OmegaConf.create(state["config"])
     env = OmegaConf.create(OmegaConf.to_container(env_cfg, resolve=True))
     for key in OBSERVATION_SETTINGS:
@@ -59,9 +64,12 @@ def load_q_actor(path: str | Path, env_cfg: DictConfig, maps: MapSet, **env_kwar
         logger.warning("%s was trained with other simulator settings: %s", path, trained_sim)
     env_obj = make_env(env, maps, keep_belief=True, **env_kwargs)
     actor = make_q_actor(trained.model, env_obj)
-    loss, _ = make_loss(trained.loss, actor)
-    loss.load_state_dict(state["loss"])
-    loss.value_network_params.to_module(actor)  # the online network's weights
+    if exported:
+        actor.load_state_dict(state["q_network"])
+    else:
+        loss, _ = make_loss(trained.loss, actor)
+        loss.load_state_dict(state["loss"])
+        loss.value_network_params.to_module(actor)  # the online network's weights
     return actor.eval(), env_obj
 
 
@@ -70,7 +78,8 @@ def eval_env_config(env_cfg: DictConfig, steps: int) -> DictConfig:
     env = OmegaConf.to_container(env_cfg, resolve=True)
     env["sim"]["coverage_threshold"] = None
     env["apf"]["lambda_"] = 0.0
-    env["frontier_field"]["progress_coef"] = 0.0
+    if "frontier_field" in env:  # configs of older runs have none
+        env["frontier_field"]["progress_coef"] = 0.0
     env["max_steps"] = steps
     return OmegaConf.create(env)
 
@@ -103,9 +112,10 @@ def policy_factory(
             return make_baseline(name, params, **kwargs), env
 
         return make_baseline_env
-    if not Path(name).is_file():
+    if name not in SHIPPED and not Path(name).is_file():
         raise FileNotFoundError(
-            f"policy {name!r} is neither a baseline ({', '.join(BASELINES)}) nor a checkpoint file"
+            f"policy {name!r} is neither a baseline ({', '.join(BASELINES)}), a shipped policy "
+            f"({', '.join(SHIPPED) or 'none'}) nor a checkpoint file"
         )
 
     def make_learned(num_envs: int):

@@ -1,0 +1,3 @@
+from explore.policies import main
+
+main()

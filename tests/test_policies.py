@@ -1,0 +1,50 @@
+"""Exported and shipped policies: same actions as the checkpoint they come from, clear errors."""
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+
+from explore.envs.factory import make_maps
+from explore.evaluation.policies import eval_env_config, load_q_actor
+from explore.policies import SHIPPED, export_policy, resolve_policy
+from test_eval import CONFIGS, write_checkpoint
+
+
+def eval_env_cfg():
+    with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
+        cfg = compose(config_name="train", overrides=["env.num_maps=2"])
+    return eval_env_config(cfg.env, 10), make_maps(cfg.env, "train")
+
+
+def test_exported_policy_gives_the_checkpoints_q_values(tmp_path):
+    checkpoint = write_checkpoint(tmp_path / "last.pt")
+    exported = export_policy(checkpoint, tmp_path / "policy.pt")
+    assert exported.stat().st_size < checkpoint.stat().st_size / 1.5
+    env_cfg, maps = eval_env_cfg()
+    actor_a, env = load_q_actor(checkpoint, env_cfg, maps, num_envs=2)
+    actor_b, _ = load_q_actor(exported, env_cfg, maps, num_envs=2)
+    td = env.reset()
+    torch.testing.assert_close(actor_a(td.clone())["action_value"], actor_b(td)["action_value"])
+
+
+def test_not_a_policy_file_is_named(tmp_path):
+    bad = tmp_path / "bad.pt"
+    torch.save({"weights": 1}, bad)
+    with pytest.raises(ValueError, match="bad.pt is not a checkpoint written by train.py"):
+        export_policy(bad, tmp_path / "out.pt")
+    env_cfg, maps = eval_env_cfg()
+    with pytest.raises(ValueError, match="neither a train.py checkpoint nor an exported policy"):
+        load_q_actor(bad, env_cfg, maps)
+    with pytest.raises(FileNotFoundError, match="neither a shipped policy"):
+        resolve_policy(str(tmp_path / "missing.pt"))
+
+
+@pytest.mark.parametrize("name", sorted(SHIPPED))
+def test_shipped_policy_loads_acts_and_has_a_model_card(name):
+    env_cfg, maps = eval_env_cfg()
+    actor, env = load_q_actor(name, env_cfg, maps, num_envs=2)
+    td = env.rollout(5, actor, break_when_any_done=False)
+    assert td["action"].shape == (2, 5)
+    card = SHIPPED[name].with_suffix(".md").read_text()
+    for field in ("frames", "wall time", "hardware", "seed", "python train.py", "python eval.py"):
+        assert field in card.lower()
