@@ -35,3 +35,12 @@ def test_cli_writes_plots_and_tables(tmp_path, capsys):
 def test_a_run_without_evaluations_is_named(tmp_path):
     with pytest.raises(FileNotFoundError, match="no evaluation log at .*nothing"):
         read_curve(tmp_path / "nothing", "coverage_auc")
+
+
+def test_a_resumed_run_joins_its_segments(tmp_path):
+    first = fake_run(tmp_path, "a", [0.1, 0.2])  # 25k, 50k
+    path = tmp_path / "a_resumed" / "dqn" / "scalars" / "eval"
+    path.mkdir(parents=True)
+    (path / "coverage_auc.csv").write_text("50000,0.3\n75000,0.4\n")
+    curve = read_curve(f"{first}+{tmp_path / 'a_resumed'}", "coverage_auc")
+    assert curve.tolist() == [[25_000, 0.1], [50_000, 0.3], [75_000, 0.4]]

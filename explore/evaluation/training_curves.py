@@ -22,20 +22,29 @@ from matplotlib.figure import Figure
 METRICS = {"coverage_auc": "AUC (mean coverage over 200 steps)", "coverage_200": "coverage@200"}
 
 
-def read_curve(run_dir: str | Path, metric: str, experiment: str = "dqn") -> np.ndarray:
+def read_curve(
+    run_dir: str | Path, metric: str, experiment: str = "dqn", max_frames: float = np.inf
+) -> np.ndarray:
     """``[K, 2]`` float64 ``(frames, value)`` rows of one run's ``eval/<metric>`` log.
+
+    ``run_dir`` may join the directories of a run and of its resumptions with ``+``
+    (``runs/a+runs/a_resumed``): their rows are merged, the later one winning a frame count.
+    Rows past ``max_frames`` are left out (to compare runs at one budget).
 
     Raises:
         FileNotFoundError: the run has no such log (names the path looked at).
     """
-    path = Path(run_dir) / experiment / "scalars" / "eval" / f"{metric}.csv"
-    if not path.is_file():
-        raise FileNotFoundError(f"no evaluation log at {path} (is {run_dir} a train.py run?)")
-    with path.open() as f:
-        rows = [(float(frames), float(value)) for frames, value in csv.reader(f) if frames]
+    rows = []
+    for part in str(run_dir).split("+"):
+        path = Path(part) / experiment / "scalars" / "eval" / f"{metric}.csv"
+        if not path.is_file():
+            raise FileNotFoundError(f"no evaluation log at {path} (is {part} a train.py run?)")
+        with path.open() as f:
+            rows += [(float(frames), float(value)) for frames, value in csv.reader(f) if frames]
+    rows = [(frames, value) for frames, value in rows if frames <= max_frames]
     curve = np.array(sorted(dict(rows).items()))  # one value per frame count (the last logged)
     if curve.size == 0:
-        raise ValueError(f"{path} holds no evaluation yet")
+        raise ValueError(f"{run_dir} holds no evaluation yet")
     return curve
 
 
@@ -46,11 +55,13 @@ def _aligned(curves: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return np.array(frames), values
 
 
-def summarise_runs(runs: Mapping[str, Sequence[str | Path]], metric: str) -> list[dict]:
+def summarise_runs(
+    runs: Mapping[str, Sequence[str | Path]], metric: str, max_frames: float = np.inf
+) -> list[dict]:
     """Per label: seeds, frames of the last evaluation, final and best values (mean, std)."""
     rows = []
     for label, dirs in runs.items():
-        curves = [read_curve(d, metric) for d in dirs]
+        curves = [read_curve(d, metric, max_frames=max_frames) for d in dirs]
         final = np.array([c[-1, 1] for c in curves])
         best = np.array([c[:, 1].max() for c in curves])
         rows.append(
@@ -115,15 +126,20 @@ def _parse_runs(specs: Sequence[str]) -> dict[str, list[str]]:
 
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("runs", nargs="+", help="LABEL=RUN_DIR[,RUN_DIR...] (one dir per seed)")
+    parser.add_argument(
+        "runs", nargs="+", help="LABEL=RUN[,RUN...], one RUN per seed, RUN = DIR[+RESUMED_DIR...]"
+    )
     parser.add_argument("--out", required=True, help="output prefix: <out>_<metric>.png / .md")
+    parser.add_argument(
+        "--max-frames", type=float, default=np.inf, help="tables: evaluations up to this budget"
+    )
     args = parser.parse_args(argv)
     runs = _parse_runs(args.runs)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     for metric in METRICS:
         plot_runs(runs, metric, out.with_name(f"{out.name}_{metric}.png"))
-        table = markdown(summarise_runs(runs, metric), metric)
+        table = markdown(summarise_runs(runs, metric, args.max_frames), metric)
         out.with_name(f"{out.name}_{metric}.md").write_text(table)
         print(table)
 
