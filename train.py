@@ -34,6 +34,7 @@ from explore.agents.dqn import (
 )
 from explore.config import validate_train_config
 from explore.envs.factory import OBSERVATION_KEY, make_env, make_maps
+from explore.evaluation.metrics import coverage_at, coverage_auc
 from explore.evaluation.policies import eval_env_config
 from explore.evaluation.protocol import run_episodes
 from explore.memory import keep_freed_memory
@@ -56,13 +57,14 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     observation_shape = tuple(probe.observation_spec[OBSERVATION_KEY].shape[-3:])
     buffer = make_buffer(cfg.buffer, observation_shape, cfg.env.frames, cfg.loss.n_steps)
 
-    frames, updates = 0, 0
+    frames, updates, best_auc = 0, 0, -1.0
     if cfg.resume is not None:
         state = load_checkpoint(cfg.resume, cfg)
         loss.load_state_dict(state["loss"])
         optimizer.load_state_dict(state["optimizer"])
         greedy.load_state_dict(state["exploration"])
         frames, updates = state["frames"], state["updates"]
+        best_auc = state.get("best_auc", -1.0)  # a resumed run keeps the better best.pt
         torch.set_rng_state(state["rng"])
     # The collector's random actions ignore action masks, and a masked action's Q-value is the
     # lowest float: with a masking actor the first frames come from epsilon-greedy at eps_init.
@@ -101,6 +103,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
                 "exploration": greedy.state_dict(),
                 "frames": frames,
                 "updates": updates,
+                "best_auc": best_auc,
                 "rng": torch.get_rng_state(),
                 "shape_config": shape_config(cfg),
                 "config": OmegaConf.to_container(cfg, resolve=True),
@@ -108,18 +111,23 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         )
 
     def evaluate() -> dict[str, float]:
+        """Greedy episodes on the held-out maps; ``best.pt`` when their AUC is a new best."""
+        nonlocal best_auc
         curves = run_episodes(actor, eval_env, eval_index, start_seed=0, steps=cfg.env.max_steps)
-        return {
-            "eval/coverage_200": curves.coverage[:, -1].mean().item(),
-            "eval/coverage_auc": curves.coverage[:, 1:].mean().item(),
+        result = {
+            "eval/coverage_200": coverage_at(curves.coverage, cfg.env.max_steps).mean().item(),
+            "eval/coverage_auc": coverage_auc(curves.coverage).mean().item(),
         }
+        if result["eval/coverage_auc"] > best_auc:  # model selection on held-out maps
+            best_auc = result["eval/coverage_auc"]
+            checkpoint("best.pt")
+        return result
 
     next_eval = (frames // cfg.eval.interval_frames + 1) * cfg.eval.interval_frames
     next_checkpoint = (
         frames // cfg.checkpoint.interval_frames + 1
     ) * cfg.checkpoint.interval_frames
     figures: dict = {}
-    best_auc = -1.0
     bar = tqdm(total=cfg.total_frames, initial=frames, unit="frame", desc="train")
     start, start_frames = time.perf_counter(), frames
     for data in collector:
@@ -152,9 +160,6 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         )
         if frames >= next_eval:
             fresh.update(evaluate())
-            if fresh["eval/coverage_auc"] > best_auc:  # model selection on held-out maps
-                best_auc = fresh["eval/coverage_auc"]
-                checkpoint("best.pt")
             next_eval += cfg.eval.interval_frames
         if frames >= next_checkpoint:
             checkpoint("last.pt")

@@ -1,8 +1,9 @@
 """Training checkpoints: written atomically, loaded with ``weights_only=True``.
 
 A checkpoint holds the loss module (online and target Q-networks), the optimiser, the
-exploration module (its epsilon), the counters (frames, updates), the RNG states and the part
-of the config that fixes the shapes of the networks. The replay buffer and the robots' ongoing
+exploration module (its epsilon), the counters (frames, updates), the best held-out AUC so far
+(the one ``best.pt`` was saved at), the RNG states and the part of the config that fixes the
+shapes of the networks. The replay buffer and the robots' ongoing
 episodes are not saved: a resumed run starts fresh episodes and refills the buffer (with the
 restored policy) before it takes gradient steps again.
 """

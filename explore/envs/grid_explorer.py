@@ -283,7 +283,7 @@ class GridExplorerEnv(EnvBase):
         threshold = self.params.coverage_threshold
         terminated = (coverage >= (threshold if threshold is not None else torch.inf))[:, None]
         heading_rad = self._heading.to(torch.float32) * self.params.turn_rad
-        action_mask = torch.ones(num, 3, dtype=torch.bool, device=self.device)
+        action_mask = torch.ones(num, NUM_ACTIONS, dtype=torch.bool, device=self.device)
         action_mask[:, FORWARD] = ~forward_known_blocked(
             self._belief.view(-1),
             self._position,

@@ -25,7 +25,7 @@ from explore.baselines import BASELINES, make_baseline
 from explore.envs.factory import OBSERVATION_SETTINGS, make_env
 from explore.envs.grid_explorer import GridExplorerEnv
 from explore.maps import MapSet
-from explore.policies import POLICY_FORMAT, SHIPPED, resolve_policy
+from explore.policies import POLICY_FORMAT, resolve_policy
 from explore.sim.params import SimParams
 
 logger = logging.getLogger(__name__)
@@ -99,7 +99,7 @@ def policy_factory(
         baseline_kwargs: keyword arguments of each baseline, by name.
 
     Raises:
-        FileNotFoundError: ``name`` is neither a baseline nor an existing file.
+        FileNotFoundError: ``name`` is neither a baseline, a shipped policy nor a file.
     """
     params = SimParams(**OmegaConf.to_container(env_cfg.sim, resolve=True))
     if name in BASELINES:
@@ -112,13 +112,12 @@ def policy_factory(
             return make_baseline(name, params, **kwargs), env
 
         return make_baseline_env
-    if name not in SHIPPED and not Path(name).is_file():
-        raise FileNotFoundError(
-            f"policy {name!r} is neither a baseline ({', '.join(BASELINES)}), a shipped policy "
-            f"({', '.join(SHIPPED) or 'none'}) nor a checkpoint file"
-        )
+    try:
+        path = resolve_policy(name)
+    except FileNotFoundError as error:
+        raise FileNotFoundError(f"{error}; baselines: {', '.join(BASELINES)}") from None
 
     def make_learned(num_envs: int):
-        return load_q_actor(name, env_cfg, maps, num_envs=num_envs, device=device, seed=seed)
+        return load_q_actor(path, env_cfg, maps, num_envs=num_envs, device=device, seed=seed)
 
     return make_learned

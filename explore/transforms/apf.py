@@ -45,7 +45,7 @@ from explore.contract import BELIEF_KEY, OCCUPIED, POSE_KEY
 from explore.sim.frontier import FrontierTracker, closest_cluster, gather_cells
 from explore.sim.motion import candidate_poses
 from explore.sim.params import SimParams
-from explore.transforms.global_map import check_belief_pose, reset_rows
+from explore.transforms.common import check_belief_pose, reset_rows
 
 
 def nearest_obstacle_dist2(

@@ -40,7 +40,6 @@ from collections.abc import Sequence
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite
-from torchrl.envs import Transform
 
 from explore.contract import BELIEF_KEY, FREE, OCCUPIED, POSE_KEY
 from explore.sim.egocentric import crop_offsets
@@ -56,7 +55,7 @@ from explore.sim.planning import (
     traversable_blocks,
     wavefront,
 )
-from explore.transforms.global_map import check_belief_pose, reset_rows
+from explore.transforms.common import BeliefImageTransform, check_belief_pose, reset_rows
 
 REACHABLE = 1
 CLOSER = 2
@@ -273,7 +272,7 @@ def _grow(mask: torch.Tensor) -> torch.Tensor:
     return torch.isfinite(relax(torch.where(mask, 0.0, math.inf)))
 
 
-class FrontierFieldTransform(Transform):
+class FrontierFieldTransform(BeliefImageTransform):
     """Write the ``[*B, 1, C, C]`` uint8 frontier-field image (see the module docstring), and
     optionally reward progress along it.
 
@@ -418,29 +417,11 @@ class FrontierFieldTransform(Transform):
         tensordict.set(self.out_keys[0], image.view(*batch_shape, *image.shape[1:]))
         return tensordict
 
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        return self._image(next_tensordict, "stateless")
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """Stateless: the image of the tensordict's own ``belief`` and ``pose``."""
-        return self._image(tensordict, "stateless")
-
-    def _reset(
-        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
-    ) -> TensorDictBase:
-        return self._image(tensordict_reset, "reset", tensordict)
-
-    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        return self._image(next_tensordict, "step")
-
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         """The image, and the progress (metres, declared as an observation like the APF
         reward's ``R_e``: a second reward key would make ``env.reward_key`` ambiguous)."""
-        belief_key = self.in_keys[0]
-        if belief_key not in observation_spec.keys(True):
-            raise KeyError(f"{type(self).__name__}: the env has no {belief_key!r} observation")
+        device = self._belief_device(observation_spec)
         side = self.params.crop_cells
-        device = observation_spec[belief_key].device
         observation_spec[self.out_keys[0]] = Bounded(
             0, FRONTIER, (*observation_spec.shape, 1, side, side), dtype=torch.uint8, device=device
         )

@@ -36,7 +36,6 @@ from collections.abc import Sequence
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite
-from torchrl.envs import Transform
 
 from explore.contract import BELIEF_KEY, FREE, OCCUPIED, POSE_KEY
 from explore.sim.frontier import (
@@ -49,6 +48,7 @@ from explore.sim.frontier import (
     word_window,
     word_window_applies,
 )
+from explore.transforms.common import BeliefImageTransform, check_belief_pose, reset_rows
 
 FRONTIER = 3
 ROBOT = 4
@@ -57,37 +57,7 @@ LAYERS = ("obstacle", "frontier", "robot", "free")
 ENCODINGS = ("single", "layers")
 
 
-def check_belief_pose(
-    belief: torch.Tensor | None, pose: torch.Tensor | None, keys: Sequence, owner: str
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Check ``belief [*B, H, W] uint8`` and ``pose [*B, 3] float32``; raise naming the key."""
-    belief_key, pose_key = keys
-    if belief is None or pose is None:
-        missing = belief_key if belief is None else pose_key
-        raise KeyError(f"{owner}: input key {missing!r} not found")
-    if belief.dtype != torch.uint8 or belief.ndim < 2:
-        raise ValueError(
-            f"{owner}: {belief_key!r} must be a [*B, H, W] uint8 tensor, got shape "
-            f"{tuple(belief.shape)} and dtype {belief.dtype}"
-        )
-    if pose.dtype != torch.float32 or tuple(pose.shape) != (*belief.shape[:-2], 3):
-        raise ValueError(
-            f"{owner}: {pose_key!r} must be a [*B, 3] float32 tensor with *B = "
-            f"{tuple(belief.shape[:-2])} (from {belief_key!r}), got shape {tuple(pose.shape)} "
-            f"and dtype {pose.dtype}"
-        )
-    return belief, pose
-
-
-def reset_rows(tensordict: TensorDictBase | None, batch_shape: torch.Size) -> torch.Tensor | None:
-    """The flattened ``[N]`` bool rows a reset touches, or None when it resets every row."""
-    if tensordict is None or "_reset" not in tensordict.keys():
-        return None
-    flag = tensordict.get("_reset")
-    return flag.reshape(*batch_shape, -1).any(-1).reshape(-1)
-
-
-class GlobalMapTransform(Transform):
+class GlobalMapTransform(BeliefImageTransform):
     """Write a ``[*B, C, size, size]`` uint8 global map image (see the module docstring).
 
     Args:
@@ -322,33 +292,14 @@ class GlobalMapTransform(Transform):
         tensordict.set(self.out_keys[0], image.view(*batch_shape, *image.shape[1:]))
         return tensordict
 
-    # ------------------------------------------------------------ transform API
-    def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        return self._image(next_tensordict, "stateless")
-
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """Stateless: render from the tensordict's own ``belief`` and ``pose``."""
-        return self._image(tensordict, "stateless")
-
-    def _reset(
-        self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
-    ) -> TensorDictBase:
-        return self._image(tensordict_reset, "reset", tensordict)
-
-    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        return self._image(next_tensordict, "step")
-
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        belief_key = self.in_keys[0]
-        if belief_key not in observation_spec.keys(True):
-            raise KeyError(f"{type(self).__name__}: the env has no {belief_key!r} observation")
-        batch_shape = observation_spec.shape
+        device = self._belief_device(observation_spec)
         high = HEADING if self.encoding == "single" else 2
         observation_spec[self.out_keys[0]] = Bounded(
             0,
             high,
-            (*batch_shape, self.channels, self.size, self.size),
+            (*observation_spec.shape, self.channels, self.size, self.size),
             dtype=torch.uint8,
-            device=observation_spec[belief_key].device,
+            device=device,
         )
         return observation_spec
