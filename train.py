@@ -33,7 +33,7 @@ from explore.agents.dqn import (
     make_q_actor,
 )
 from explore.config import validate_train_config
-from explore.envs.factory import OBSERVATION_KEY, make_env, make_maps
+from explore.envs.factory import OBSERVATION_KEY, PLANNER_ACTION_KEY, make_env, make_maps
 from explore.evaluation.metrics import coverage_at, coverage_auc
 from explore.evaluation.policies import eval_env_config
 from explore.evaluation.protocol import run_episodes
@@ -57,6 +57,9 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     observation_shape = tuple(probe.observation_spec[OBSERVATION_KEY].shape[-3:])
     buffer = make_buffer(cfg.buffer, observation_shape, cfg.env.frames, cfg.loss.n_steps)
 
+    demo = None  # DQfD margin loss on the planner's actions
+    if cfg.loss.get("demo_weight", 0.0) > 0:
+        demo = (PLANNER_ACTION_KEY, cfg.loss.demo_weight, cfg.loss.demo_margin)
     frames, updates, best_auc = 0, 0, -1.0
     if cfg.resume is not None:
         state = load_checkpoint(cfg.resume, cfg)
@@ -143,7 +146,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
             fresh["train/episode_reward"] = data["next", "episode_reward"][done].mean().item()
         if frames >= cfg.init_random_frames and len(buffer) >= refill:
             for _ in range(cfg.updates_per_batch):
-                step = learn_step(buffer, loss, optimizer, cfg.loss.max_grad_norm)
+                step = learn_step(buffer, loss, optimizer, cfg.loss.max_grad_norm, demo)
                 target_updater.step()
                 updates += 1
             fresh.update({f"train/{k}": v for k, v in step.items()})

@@ -44,6 +44,13 @@ def _env_problems(env: DictConfig) -> list[str]:
             f"env.frontier_field.min_frontier_cells={field.min_frontier_cells} must be in "
             f"[1, block**2]"
         )
+    hint = env.get("planner_hint")
+    if hint is not None and hint.enabled:
+        if hint.block < 1 or hint.min_cluster_cells < 1:
+            problems.append(
+                f"env.planner_hint.block={hint.block} and min_cluster_cells="
+                f"{hint.min_cluster_cells} must be >= 1"
+            )
     try:
         SimParams(**OmegaConf.to_container(env.sim, resolve=True))
     except (TypeError, ValueError) as error:
@@ -54,6 +61,15 @@ def _env_problems(env: DictConfig) -> list[str]:
 def train_config_problems(cfg: DictConfig) -> list[str]:
     """Every impossible value of a ``configs/train.yaml`` config, one message each."""
     problems = _env_problems(cfg.env)
+    demo_weight = cfg.loss.get("demo_weight", 0.0)
+    if demo_weight < 0 or cfg.loss.get("demo_margin", 0.0) < 0:
+        problems.append(
+            f"loss.demo_weight={demo_weight} and loss.demo_margin={cfg.loss.demo_margin} must "
+            f"be >= 0"
+        )
+    hint = cfg.env.get("planner_hint")
+    if demo_weight > 0 and (hint is None or not hint.enabled):
+        problems.append("loss.demo_weight > 0 needs env.planner_hint.enabled (its actions)")
     if cfg.optim.lr <= 0:
         problems.append(f"optim.lr={cfg.optim.lr} must be > 0")
     workers = 1 if cfg.collector.backend == "sync" else cfg.collector.num_workers

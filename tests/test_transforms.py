@@ -23,6 +23,7 @@ from explore.transforms import (
     APFRewardTransform,
     FrontierFieldTransform,
     GlobalMapTransform,
+    PlannerHintTransform,
 )
 from explore.transforms.global_map import FRONTIER, HEADING, ROBOT
 
@@ -42,10 +43,12 @@ def make_transform(name: str, stateful: bool = True):
         return GlobalMapTransform(encoding="layers", update_radius_cells=radius)
     if name == "frontier_field":
         return FrontierFieldTransform(SimParams(), update_radius_cells=radius)
+    if name == "planner_hint":
+        return PlannerHintTransform(SimParams())
     return APFRewardTransform(update_radius_cells=radius)
 
 
-TRANSFORMS = ["global_map", "global_map_layers", "frontier_field", "apf"]
+TRANSFORMS = ["global_map", "global_map_layers", "frontier_field", "planner_hint", "apf"]
 
 
 def make_transformed(name: str, batch: int = 2) -> TransformedEnv:

@@ -19,6 +19,10 @@ frontier_field:         # ours: the way to the nearest frontier (FrontierFieldTr
   block: 4              # planning block side, cells (0.25 m at the houseexpo preset)
   min_frontier_cells: 2 # frontier cells a block needs to count
   progress_coef: 0.0    # reward += coef * metres the step shortened the way to a frontier
+planner_hint:           # ours: what nearest-frontier exploration would do (PlannerHintTransform)
+  enabled: false
+  block: 4              # the planner's block side, cells
+  min_cluster_cells: 8  # smallest frontier cluster worth a visit, cells
 apf:                    # seed's artificial-potential-field reward, eqs 6-9
   lambda_: 0.0          # 0 turns it off
   theta: 1.0

@@ -10,6 +10,7 @@ from collections.abc import Callable
 
 import torch
 from omegaconf import DictConfig
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import LazyTensorStorage, TensorDictPrioritizedReplayBuffer
@@ -132,24 +133,51 @@ def make_optimizer(cfg: DictConfig, loss: DQNLoss) -> torch.optim.Optimizer:
     return torch.optim.Adam(loss.parameters(), lr=cfg.lr, eps=cfg.eps)
 
 
+def demo_margin_loss(
+    loss: DQNLoss, sample: TensorDictBase, demo_key: str, margin: float
+) -> torch.Tensor:
+    """DQfD's large-margin loss (Hester et al. 2018, eq. 2) on the demonstrated actions of a
+    sample: ``mean(max_a [Q(s, a) + margin * (a != a_E)] - Q(s, a_E))`` over the online
+    network, so ``a_E = sample[demo_key]`` ``[N]`` int64 wins by at least ``margin`` unless the
+    TD loss says otherwise. Rows whose demonstrated action the action mask rules out count 0."""
+    net = loss.value_network
+    with loss.value_network_params.to_module(net):
+        values = net(sample.select(*net.in_keys, strict=False).clone(False)).get("action_value")
+    demo = sample.get(demo_key).reshape(-1, 1)
+    demo_value = values.gather(1, demo).squeeze(1)
+    bonus = torch.full_like(values, margin).scatter(1, demo, 0.0)
+    gap = (values + bonus).amax(1) - demo_value
+    allowed = torch.isfinite(demo_value) & (demo_value > torch.finfo(values.dtype).min / 2)
+    return torch.where(allowed, gap, 0.0).mean()
+
+
 def learn_step(
     buffer: TensorDictPrioritizedReplayBuffer,
     loss: DQNLoss,
     optimizer: torch.optim.Optimizer,
     max_grad_norm: float,
+    demo: tuple[str, float, float] | None = None,
 ) -> dict[str, float]:
     """One gradient step of Algorithm 1: sample, Double DQN loss, clipped step, priorities.
 
     ``DQNLoss`` writes the squared TD error; the priority is ``p = |delta|``, so its square root
-    goes back to the buffer.
+    goes back to the buffer. ``demo = (key, weight, margin)`` adds ``weight`` times
+    :func:`demo_margin_loss` on the actions stored under ``key``.
 
     Returns:
-        loss, mean |TD error| and gradient norm of the step.
+        loss, mean |TD error| and gradient norm of the step (and the margin loss with ``demo``).
     """
     sample = buffer.sample()
     loss_td = loss(sample)
+    total = loss_td["loss"]
+    figures = {}
+    if demo is not None:
+        key, weight, margin = demo
+        margin_loss = demo_margin_loss(loss, sample, key, margin)
+        total = total + weight * margin_loss
+        figures["demo_margin_loss"] = margin_loss.item()
     optimizer.zero_grad(set_to_none=True)
-    loss_td["loss"].backward()
+    total.backward()
     grad_norm = torch.nn.utils.clip_grad_norm_(loss.parameters(), max_grad_norm)
     optimizer.step()
     td_error = sample.get("td_error").sqrt()
@@ -159,6 +187,7 @@ def learn_step(
         "loss": loss_td["loss"].item(),
         "td_error": td_error.mean().item(),
         "grad_norm": grad_norm.item(),
+        **figures,
     }
 
 

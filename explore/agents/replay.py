@@ -23,6 +23,7 @@ from torchrl.envs.transforms import Transform
 _KEPT = (
     "action",
     "action_mask",  # Double DQN's next action respects the mask
+    "planner_action",  # the demonstration of the margin loss (PlannerHintTransform)
     ("next", "action_mask"),
     "steps_to_next_obs",  # n-step returns (torchrl.data.postprocs.MultiStep)
     ("next", "reward"),

@@ -3,14 +3,17 @@
 ``GridExplorerEnv`` -> ``StepCounter(max_steps)`` -> ``RewardSum`` (``episode_reward``: the
 area explored so far, m^2) -> ``CatFrames(frames)`` over ``local_map``
 -> ``GlobalMapTransform`` (if ``global_map``) -> ``FrontierFieldTransform`` (if
-``frontier_field.enabled``) -> ``APFRewardTransform`` (if ``apf.lambda_ > 0``)
+``frontier_field.enabled``) -> ``PlannerHintTransform`` (if ``planner_hint.enabled``)
+-> ``APFRewardTransform`` (if ``apf.lambda_ > 0``)
 -> ``CatTensors`` into ``observation [B, frames + C, 64, 64]`` uint8 -> ``ExcludeTransform`` of the
 full-size ``belief`` and the intermediate images, so nothing that stores transitions ever holds a
 full map.
 
 The seed's three variants are one switch each: baseline (``global_map=false``,
 ``apf.lambda_=0``), + global observation (``global_map=true``), + APF reward (``apf.lambda_>0``);
-ours adds the frontier field (``frontier_field.enabled=true``), the way to the nearest frontier.
+ours adds the frontier field (``frontier_field.enabled=true``), the way to the nearest frontier,
+and the planner hint (``planner_hint.enabled=true``), what nearest-frontier exploration would
+do, whose action (``planner_action``) stays in the output for the margin loss.
 """
 
 from pathlib import Path
@@ -26,17 +29,25 @@ from torchrl.envs import (
     TransformedEnv,
 )
 
+from explore.baselines import NearestFrontierPolicy
 from explore.contract import BELIEF_KEY, LOCAL_MAP_KEY
 from explore.envs.grid_explorer import GridExplorerEnv
 from explore.maps import MapSet, make_mapset, read_ids
 from explore.sim.frontier import update_radius_for
 from explore.sim.params import SimParams
-from explore.transforms import APFRewardTransform, FrontierFieldTransform, GlobalMapTransform
+from explore.transforms import (
+    APFRewardTransform,
+    FrontierFieldTransform,
+    GlobalMapTransform,
+    PlannerHintTransform,
+)
 
 OBSERVATION_KEY = "observation"
 LOCAL_FRAMES_KEY = "local_frames"
 GLOBAL_MAP_KEY = "global_map"
 FRONTIER_FIELD_KEY = "frontier_field"
+PLANNER_HINT_KEY = "planner_hint"
+PLANNER_ACTION_KEY = "planner_action"
 #: the ``env`` entries that decide what the Q-network observes (checkpoints must agree on them)
 OBSERVATION_SETTINGS = (
     "frames",
@@ -45,6 +56,9 @@ OBSERVATION_SETTINGS = (
     "frontier_field.enabled",
     "frontier_field.block",
     "frontier_field.min_frontier_cells",
+    "planner_hint.enabled",
+    "planner_hint.block",
+    "planner_hint.min_cluster_cells",
 )
 
 
@@ -145,6 +159,17 @@ def make_env(
             )
         )
         images.append(FRONTIER_FIELD_KEY)
+    hint = cfg.get("planner_hint")
+    if hint is not None and hint.enabled:
+        planner = NearestFrontierPolicy(
+            params, block=hint.block, min_cluster_cells=hint.min_cluster_cells
+        )
+        transforms.append(
+            PlannerHintTransform(
+                params, planner, out_key=PLANNER_HINT_KEY, action_key=PLANNER_ACTION_KEY
+            )
+        )
+        images.append(PLANNER_HINT_KEY)
     if cfg.apf.lambda_ > 0:
         transforms.append(
             APFRewardTransform(

@@ -1,0 +1,109 @@
+"""``PlannerHintTransform``: the action a classical planner would take, for a policy to see.
+
+A learned explorer is quick where its laser shows unknown area, and slow to learn the rest:
+the way to a frontier several rooms away. A frontier planner knows that way. This transform
+runs one next to the env (by default :class:`~explore.baselines.NearestFrontierPolicy` on the
+same belief and pose) and writes its choice twice:
+
+* ``action_key`` ``[*B]`` int64: the planner's action (``FORWARD``, ``TURN_LEFT``,
+  ``TURN_RIGHT``), e.g. the demonstration of a margin loss (:func:`explore.agents.dqn.
+  demo_margin_loss`);
+* ``out_key`` ``[*B, 1, C, C]`` uint8: the same action as an image channel that can be
+  concatenated with the egocentric crops: every pixel ``action + 1``.
+
+The policy stays free to do something else; it only sees what the planner would do.
+
+The planner is stateful (its goal, the frontiers it gave up, the cells it bumped into), so the
+hint needs the env loop: a reset forgets the reset rows, a step reads ``collided``. ``forward``
+(bare tensordicts) asks a fresh copy of the planner, which has no memory of earlier steps.
+"""
+
+import copy
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.data import Bounded, Composite
+
+from explore.baselines import NearestFrontierPolicy
+from explore.contract import BELIEF_KEY, COLLIDED_KEY, NUM_ACTIONS, POSE_KEY
+from explore.sim.params import SimParams
+from explore.transforms.common import BeliefImageTransform, check_belief_pose, reset_rows
+
+
+class PlannerHintTransform(BeliefImageTransform):
+    """Write the planner's action (``action_key``) and its image (``out_key``); see the module
+    docstring.
+
+    Args:
+        params: the env's simulator parameters (the planner's and the image's size).
+        planner: a module reading ``belief``, ``pose`` and ``collided`` and writing
+            ``"action"``, with ``reset(mask)``; default ``NearestFrontierPolicy(params)``.
+        in_keys: ``(belief_key, pose_key, collided_key)``.
+        out_key: where the image goes.
+        action_key: where the action goes.
+    """
+
+    def __init__(
+        self,
+        params: SimParams,
+        planner: TensorDictModuleBase | None = None,
+        in_keys: Sequence = (BELIEF_KEY, POSE_KEY, COLLIDED_KEY),
+        out_key: str = "planner_hint",
+        action_key: str = "planner_action",
+    ) -> None:
+        if len(in_keys) != 3:
+            raise ValueError(f"in_keys must be (belief_key, pose_key, collided_key), got {in_keys}")
+        super().__init__(in_keys=list(in_keys), out_keys=[out_key, action_key])
+        self.params = params
+        self.planner = planner if planner is not None else NearestFrontierPolicy(params)
+
+    def _image(
+        self, tensordict: TensorDictBase, mode: str, reset_td: TensorDictBase | None = None
+    ) -> TensorDictBase:
+        belief, pose = check_belief_pose(
+            tensordict.get(self.in_keys[0], None),
+            tensordict.get(self.in_keys[1], None),
+            self.in_keys[:2],
+            type(self).__name__,
+        )
+        batch_shape = belief.shape[:-2]
+        flat = TensorDict(
+            {
+                BELIEF_KEY: belief.reshape(-1, *belief.shape[-2:]),
+                POSE_KEY: pose.reshape(-1, 3),
+            },
+            batch_size=[pose.reshape(-1, 3).shape[0]],
+        )
+        planner = self.planner
+        if mode == "stateless":
+            planner = copy.deepcopy(planner)
+            planner.reset()
+        elif mode == "reset":
+            planner.reset(reset_rows(reset_td, batch_shape))
+        else:
+            collided = tensordict.get(self.in_keys[2], None)
+            if collided is not None:
+                flat.set(COLLIDED_KEY, collided.reshape(-1, 1))
+        action = planner(flat).get("action").reshape(batch_shape)
+        side = self.params.crop_cells
+        image = (
+            (action + 1).to(torch.uint8)[..., None, None, None].expand(*batch_shape, 1, side, side)
+        )
+        tensordict.set(self.out_keys[0], image.clone())
+        tensordict.set(self.out_keys[1], action)
+        return tensordict
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        """The image (values 1-3) and the action (0-2)."""
+        device = self._belief_device(observation_spec)
+        shape = observation_spec.shape
+        side = self.params.crop_cells
+        observation_spec[self.out_keys[0]] = Bounded(
+            1, NUM_ACTIONS, (*shape, 1, side, side), dtype=torch.uint8, device=device
+        )
+        observation_spec[self.out_keys[1]] = Bounded(
+            0, NUM_ACTIONS - 1, shape, dtype=torch.int64, device=device
+        )
+        return observation_spec

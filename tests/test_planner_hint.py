@@ -1,0 +1,107 @@
+"""PlannerHintTransform: following its hint is frontier exploration; the margin loss on it."""
+
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+from torchrl.envs import TransformedEnv
+from torchrl.envs.utils import check_env_specs
+
+from explore.agents.dqn import demo_margin_loss, make_loss, make_q_actor
+from explore.baselines import NearestFrontierPolicy
+from explore.config import ConfigError, validate_train_config
+from explore.envs import GridExplorerEnv
+from explore.envs.factory import PLANNER_ACTION_KEY, make_env
+from explore.evaluation.protocol import run_episodes
+from explore.maps.procedural import procedural_mapset
+from explore.sim.params import SimParams
+from explore.transforms import PlannerHintTransform
+
+ROOT = Path(__file__).resolve().parents[1]
+PARAMS = SimParams()
+MAPS = procedural_mapset(4, seed=3)
+
+
+def follow_the_hint() -> TensorDictModule:
+    return TensorDictModule(lambda hint: hint.clone(), ["planner_action"], ["action"])
+
+
+def test_following_the_hint_is_nearest_frontier_exploration():
+    index = torch.arange(len(MAPS))
+    hinted = TransformedEnv(
+        GridExplorerEnv(MAPS, batch_size=len(MAPS), seed=1), PlannerHintTransform(PARAMS)
+    )
+    followed = run_episodes(follow_the_hint(), hinted, index, start_seed=0, steps=60)
+    bare = GridExplorerEnv(MAPS, batch_size=len(MAPS), seed=1)
+    planned = run_episodes(NearestFrontierPolicy(PARAMS), bare, index, start_seed=0, steps=60)
+    assert torch.equal(followed.coverage, planned.coverage)
+    assert (followed.coverage[:, -1] > followed.coverage[:, 0]).all()
+
+
+def test_image_shows_the_action_and_specs_hold():
+    env = TransformedEnv(GridExplorerEnv(MAPS, batch_size=2, seed=0), PlannerHintTransform(PARAMS))
+    check_env_specs(env)
+    td = env.rollout(5, follow_the_hint())
+    image = td["next", "planner_hint"]
+    assert image.shape == (2, 5, 1, PARAMS.crop_cells, PARAMS.crop_cells)
+    expected = (td["next", "planner_action"] + 1).to(torch.uint8)[..., None, None, None]
+    assert torch.equal(image, expected.expand_as(image))
+
+
+def test_a_partial_reset_forgets_only_the_reset_rows_goals():
+    transform = PlannerHintTransform(PARAMS)
+    env = TransformedEnv(GridExplorerEnv(MAPS, batch_size=2, seed=0), transform)
+    td = env.reset()
+    for _ in range(10):
+        td = env.step(follow_the_hint()(td))["next"]
+    goals = transform.planner._goal.clone()
+    assert (goals >= 0).all()
+    td["_reset"] = torch.tensor([[True], [False]])
+    env.reset(td)
+    # row 0 chose a fresh goal on its new episode; row 1 kept its own
+    assert transform.planner._goal[1] == goals[1]
+
+
+def _actor_and_loss():
+    cfg = OmegaConf.create(
+        {
+            "env": OmegaConf.load(ROOT / "configs/env/procedural.yaml"),
+            "model": OmegaConf.load(ROOT / "configs/model/qnet.yaml"),
+            "loss": OmegaConf.load(ROOT / "configs/loss/double_dqn.yaml"),
+        }
+    )
+    cfg.env.num_envs = 2
+    env = make_env(cfg.env, MAPS)
+    actor = make_q_actor(cfg.model, env)
+    loss, _ = make_loss(cfg.loss, actor)
+    return actor, loss, env
+
+
+def test_margin_loss_is_dqfd_large_margin_term():
+    actor, loss, env = _actor_and_loss()
+    obs = env.reset()["observation"]
+    with torch.no_grad():
+        values = actor(TensorDict({"observation": obs}, [2]))["action_value"]
+    demo = values.argmin(1)  # the worst action: it loses by the gap plus the margin
+    sample = TensorDict({"observation": obs, PLANNER_ACTION_KEY: demo}, [2])
+    got = demo_margin_loss(loss, sample, PLANNER_ACTION_KEY, margin=0.8)
+    want = (values.amax(1) + 0.8 - values.min(1).values).mean()
+    assert got.item() == pytest.approx(want.item(), rel=1e-5)
+    best = values.argmax(1)  # the best action wins unless another is within the margin
+    sample.set(PLANNER_ACTION_KEY, best)
+    gap = values.amax(1) - values.topk(2, dim=1).values[:, 1]
+    got = demo_margin_loss(loss, sample, PLANNER_ACTION_KEY, margin=0.8)
+    assert got.item() == pytest.approx((0.8 - gap).clamp(min=0).mean().item(), rel=1e-5)
+    got.backward()
+    assert any(p.grad is not None for p in loss.value_network_params.values(True, True))
+
+
+def test_margin_loss_without_the_hint_is_a_config_error():
+    with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
+        cfg = compose(config_name="train", overrides=["loss.demo_weight=1.0"])
+    with pytest.raises(ConfigError, match="needs env.planner_hint.enabled"):
+        validate_train_config(cfg)
