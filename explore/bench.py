@@ -8,7 +8,8 @@ Figures (one JSON object on stdout, progress on stderr):
   ``state_bytes_per_env`` for the env's own tensors per batch row.
 * ``full_env``: the composed training env of ``configs/env/procedural.yaml`` (CatFrames,
   GlobalMapTransform and APFRewardTransform on, ``apf.lambda_=1``) at B=256;
-  ``full_env_frontier_field`` the same with the FrontierFieldTransform and its progress reward.
+  ``full_env_frontier_field`` the same with the FrontierFieldTransform and its progress reward,
+  ``full_env_planner_hint`` with the PlannerHintTransform too.
 * ``training``: the default ``configs/train.yaml`` loop (collector, prioritized replay,
   Double DQN updates) for a few batches after warm-up: frames collected per second (collection
   only), gradient updates per second, and replay bytes per stored transition.
@@ -105,6 +106,8 @@ def _train_config(overrides: list[str]):
 
 #: the frontier field and its progress reward (the shipped policy's observation and reward)
 FIELD_OVERRIDES = ["env.frontier_field.enabled=true", "env.frontier_field.progress_coef=1.0"]
+#: and the planner hint (the shipped policy's observation)
+HINT_OVERRIDES = [*FIELD_OVERRIDES, "env.planner_hint.enabled=true"]
 
 
 def bench_full_env(num: int, steps: int, device: str, overrides: tuple[str, ...] = ()) -> dict:
@@ -182,6 +185,10 @@ def main(argv: list[str] | None = None) -> dict:
         "full_env": {d: bench_full_env(args.full_env_batch, args.steps, d) for d in devices},
         "full_env_frontier_field": {
             d: bench_full_env(args.full_env_batch, args.steps, d, tuple(FIELD_OVERRIDES))
+            for d in devices
+        },
+        "full_env_planner_hint": {
+            d: bench_full_env(args.full_env_batch, args.steps, d, tuple(HINT_OVERRIDES))
             for d in devices
         },
     }
