@@ -109,9 +109,8 @@ def plot_runs(runs: Mapping[str, Sequence[str | Path]], metric: str, path: Path)
     ax.set_ylabel(f"greedy {METRICS.get(metric, metric)}, held-out maps")
     ax.set_ylim(0, 1)
     ax.grid(alpha=0.3)
-    ax.legend(loc="upper left", title="run (seeds)")
-    fig.tight_layout()
-    fig.savefig(path)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), title="run (seeds)", fontsize=8)
+    fig.savefig(path, bbox_inches="tight")  # the legend below the axes, inside the image
 
 
 def _parse_runs(specs: Sequence[str]) -> dict[str, list[str]]:
