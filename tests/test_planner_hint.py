@@ -16,6 +16,7 @@ from explore.baselines import NearestFrontierPolicy
 from explore.config import ConfigError, validate_train_config
 from explore.envs import GridExplorerEnv
 from explore.envs.factory import PLANNER_ACTION_KEY, make_env
+from explore.evaluation.hint_agreement import hint_agreement
 from explore.evaluation.protocol import run_episodes
 from explore.maps.procedural import procedural_mapset
 from explore.sim.params import SimParams
@@ -105,3 +106,13 @@ def test_margin_loss_without_the_hint_is_a_config_error():
         cfg = compose(config_name="train", overrides=["loss.demo_weight=1.0"])
     with pytest.raises(ConfigError, match="needs env.planner_hint.enabled"):
         validate_train_config(cfg)
+
+
+def test_agreement_is_one_when_following_the_hint_and_zero_when_never():
+    env = TransformedEnv(GridExplorerEnv(MAPS, batch_size=2, seed=0), PlannerHintTransform(PARAMS))
+    assert set(hint_agreement(follow_the_hint(), env, steps=30).values()) == {1.0}
+    contrary = TensorDictModule(lambda hint: (hint + 1) % 3, ["planner_action"], ["action"])
+    result = hint_agreement(contrary, env, steps=30)
+    assert list(result) == ["0-25", "25-50", "0-200"] and set(result.values()) == {0.0}
+    with pytest.raises(KeyError, match="no planner hint"):
+        hint_agreement(contrary, GridExplorerEnv(MAPS, batch_size=2, seed=0), steps=5)

@@ -1,0 +1,88 @@
+"""How often a hinted policy does what its planner hint says, by phase of the episode.
+
+    python -m explore.evaluation.hint_agreement dqn_houseexpo \\
+        --id-file ../shared/houseexpo/small_medium_test_100.txt
+
+A policy trained with :class:`~explore.transforms.PlannerHintTransform` sees the action of a
+frontier planner at every step; this measures, on the eval protocol's episodes (fixed starts,
+greedy, the full step budget), the fraction of steps whose ``action`` equals
+``planner_action`` over each phase.
+"""
+
+import argparse
+
+import torch
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
+from torchrl.envs.utils import step_mdp
+
+from explore.envs import GridExplorerEnv
+from explore.envs.factory import PLANNER_ACTION_KEY
+
+PHASES = ((0, 25), (25, 50), (50, 100), (100, 200), (0, 200))
+
+
+@torch.no_grad()
+def hint_agreement(
+    policy: TensorDictModuleBase,
+    env: EnvBase,
+    start_seed: int = 0,
+    steps: int = 200,
+    phases: tuple[tuple[int, int], ...] = PHASES,
+) -> dict[str, float]:
+    """Fraction of robot-steps in each ``(first, last)`` step range (end excluded) where the
+    policy's action is the planner's, one episode per env row from the start of ``start_seed``.
+
+    Raises:
+        KeyError: the env writes no ``planner_action`` (no planner hint).
+    """
+    base = env
+    while not isinstance(base, GridExplorerEnv):
+        base = base.base_env
+    num = env.batch_size[0]
+    base.request_starts(torch.arange(num) % len(base.maps), torch.full((num,), start_seed))
+    td = env.reset()
+    if PLANNER_ACTION_KEY not in td.keys():
+        raise KeyError(f"the env writes no {PLANNER_ACTION_KEY!r}: it has no planner hint")
+    same = []
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        for _ in range(steps):
+            td = policy(td)
+            same.append(td["action"].reshape(num) == td[PLANNER_ACTION_KEY].reshape(num))
+            td = step_mdp(env.step(td))
+    agree = torch.stack(same).to(torch.float32)
+    return {f"{a}-{b}": agree[a:b].mean().item() for a, b in phases if a < min(b, steps)}
+
+
+def main(argv: list[str] | None = None) -> dict[str, float]:
+    from explore.maps import make_mapset, read_ids  # noqa: PLC0415
+    from explore.policies import load_policy, resolve_policy  # noqa: PLC0415
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("policy", help="shipped policy name or policy / checkpoint file")
+    parser.add_argument("--id-file", required=True, help="HouseExpo ids to evaluate")
+    parser.add_argument("--houseexpo-path", default="../shared/houseexpo/json.tar.gz")
+    parser.add_argument("--limit", type=int, default=None, help="keep the first maps only")
+    parser.add_argument("--threads", type=int, default=2)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    trained = torch.load(resolve_policy(args.policy), map_location="cpu", weights_only=True)
+    env_cfg = trained["config"]["env"]  # the maps at the policy's own resolution
+    maps = make_mapset(
+        "houseexpo",
+        path=args.houseexpo_path,
+        ids=read_ids(args.id_file)[: args.limit],
+        cells_per_m=env_cfg["sim"]["cells_per_m"],
+        robot_radius_m=env_cfg["sim"]["robot_radius_m"],
+        max_side_cells=env_cfg["max_side_cells"],
+        on_error="skip",
+    )
+    actor, env = load_policy(args.policy, maps=maps, num_envs=len(maps))
+    result = hint_agreement(actor, env)
+    for phase, value in result.items():
+        print(f"steps {phase}: the action is the planner's in {value:.3f} of steps")
+    return result
+
+
+if __name__ == "__main__":
+    main()
