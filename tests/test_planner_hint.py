@@ -62,8 +62,12 @@ def test_a_partial_reset_forgets_only_the_reset_rows_goals():
     goals = transform.planner._goal.clone()
     assert (goals >= 0).all()
     td["_reset"] = torch.tensor([[True], [False]])
-    env.reset(td)
-    # row 0 chose a fresh goal on its new episode; row 1 kept its own
+    out = env.reset(td)
+    # row 0 starts afresh: its hint is a new planner's; row 1 kept its goal
+    fresh = NearestFrontierPolicy(PARAMS)
+    action = fresh(out[:1].select("belief", "pose").clone())["action"]
+    assert out["planner_action"][0] == action[0]
+    assert transform.planner._goal[0] == fresh._goal[0]
     assert transform.planner._goal[1] == goals[1]
 
 

@@ -9,10 +9,11 @@ naively, a transition holds that observation twice (``observation`` and ``("next
 the current stack bit-packed and, of the next observation, only what is new in it -- its newest
 frame and its global channels -- because with 1-step targets the next stack's other frames are
 the current stack's last ``F - 1`` frames. On ``sample`` (its ``forward``) it rebuilds both
-observations exactly. Everything else but action, action mask, reward and done flags is dropped.
+observations exactly. Everything else but action, action mask, the planner hint's action,
+reward and done flags is dropped.
 
 At the default preset that is 9,244 bytes per transition (13,340 with the frontier field's sixth
-channel, packed with the global map). With n-step returns (``shifted_next=False``) the next
+channel, packed with the global map; 17,444 with the planner hint's seventh channel too). With n-step returns (``shifted_next=False``) the next
 observation lies ``n`` steps ahead and is stored in full (packed), about 12 KB.
 """
 

@@ -14,8 +14,10 @@ same belief and pose) and writes its choice twice:
 The policy stays free to do something else; it only sees what the planner would do.
 
 The planner is stateful (its goal, the frontiers it gave up, the cells it bumped into), so the
-hint needs the env loop: a reset forgets the reset rows, a step reads ``collided``. ``forward``
-(bare tensordicts) asks a fresh copy of the planner, which has no memory of earlier steps.
+hint needs the env loop: a reset forgets the reset rows, a step reads ``collided``. A partial
+reset asks the planner about every row, so the rows that did not reset plan once more on an
+unchanged state (their goal stays; a stuck counter may count one extra step). ``forward`` (bare
+tensordicts) asks a fresh copy of the planner, which has no memory of earlier steps.
 """
 
 import copy
