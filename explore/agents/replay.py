@@ -13,8 +13,9 @@ observations exactly. Everything else but action, action mask, the planner hint'
 reward and done flags is dropped.
 
 At the default preset that is 9,244 bytes per transition (13,340 with the frontier field's sixth
-channel, packed with the global map; 17,444 with the planner hint's seventh channel too). With n-step returns (``shifted_next=False``) the next
-observation lies ``n`` steps ahead and is stored in full (packed), about 12 KB.
+channel, packed with the global map; 17,444 with the planner hint's seventh channel too). With
+n-step returns (``shifted_next=False``) the next observation lies ``n`` steps ahead and is
+stored in full (packed), about 12 KB.
 """
 
 import torch

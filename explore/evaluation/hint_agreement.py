@@ -12,17 +12,34 @@ greedy, the full step budget), the fraction of steps whose ``action`` equals
 import argparse
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
-from torchrl.envs import EnvBase, ExplorationType, set_exploration_type
-from torchrl.envs.utils import step_mdp
+from torchrl.envs import EnvBase
 
-from explore.envs import GridExplorerEnv
 from explore.envs.factory import PLANNER_ACTION_KEY
+from explore.evaluation.protocol import run_episodes
 
 PHASES = ((0, 25), (25, 50), (50, 100), (100, 200), (0, 200))
 
 
-@torch.no_grad()
+class _AgreementRecorder(TensorDictModuleBase):
+    """``policy``, noting at every call whether its action is the planner's."""
+
+    def __init__(self, policy: TensorDictModuleBase) -> None:
+        super().__init__()
+        self.policy = policy
+        self.in_keys, self.out_keys = policy.in_keys, policy.out_keys
+        self.same: list[torch.Tensor] = []
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if PLANNER_ACTION_KEY not in tensordict.keys():
+            raise KeyError(f"the env writes no {PLANNER_ACTION_KEY!r}: it has no planner hint")
+        tensordict = self.policy(tensordict)
+        hint = tensordict.get(PLANNER_ACTION_KEY)
+        self.same.append(tensordict.get("action").reshape(-1) == hint.reshape(-1))
+        return tensordict
+
+
 def hint_agreement(
     policy: TensorDictModuleBase,
     env: EnvBase,
@@ -31,26 +48,15 @@ def hint_agreement(
     phases: tuple[tuple[int, int], ...] = PHASES,
 ) -> dict[str, float]:
     """Fraction of robot-steps in each ``(first, last)`` step range (end excluded) where the
-    policy's action is the planner's, one episode per env row from the start of ``start_seed``.
+    policy's action is the planner's, over :func:`~explore.evaluation.protocol.run_episodes`'
+    episodes (env row ``i`` on map ``i``, the start of ``start_seed``).
 
     Raises:
         KeyError: the env writes no ``planner_action`` (no planner hint).
     """
-    base = env
-    while not isinstance(base, GridExplorerEnv):
-        base = base.base_env
-    num = env.batch_size[0]
-    base.request_starts(torch.arange(num) % len(base.maps), torch.full((num,), start_seed))
-    td = env.reset()
-    if PLANNER_ACTION_KEY not in td.keys():
-        raise KeyError(f"the env writes no {PLANNER_ACTION_KEY!r}: it has no planner hint")
-    same = []
-    with set_exploration_type(ExplorationType.DETERMINISTIC):
-        for _ in range(steps):
-            td = policy(td)
-            same.append(td["action"].reshape(num) == td[PLANNER_ACTION_KEY].reshape(num))
-            td = step_mdp(env.step(td))
-    agree = torch.stack(same).to(torch.float32)
+    recorder = _AgreementRecorder(policy)
+    run_episodes(recorder, env, torch.arange(env.batch_size[0]), start_seed, steps)
+    agree = torch.stack(recorder.same).to(torch.float32)
     return {f"{a}-{b}": agree[a:b].mean().item() for a, b in phases if a < min(b, steps)}
 
 
