@@ -221,7 +221,7 @@ def main(argv: list[str] | None = None) -> dict:
         "config": {
             "threads": args.threads,
             "steps": steps,
-            "maps": f"{args.maps} procedural (seed 0), canvas {tuple(maps.occupancy.shape[1:])}",
+            "maps": f"{args.maps} procedural (seed 0), canvas {(maps.height, maps.width)}",
             "torch": torch.__version__,
             "base_env_kernel": args.kernel,
         },

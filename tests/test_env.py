@@ -268,7 +268,7 @@ def test_start_is_where_the_disc_fits_in_the_main_region(maps: MapSet) -> None:
             assert row - cell[0] == 0.5 and col - cell[1] == 0.5  # at a cell centre
             footprint = cell + disc
             assert (world[b][footprint[:, 0], footprint[:, 1]] == FREE).all()
-            main = maps.spawn_cells[maps.spawn_offsets[m] : maps.spawn_offsets[m + 1]]
+            main = maps.spawn_cells_of(m)
             assert int(cell[0] * maps.width + cell[1]) in set(main.tolist())
             headings.add(heading_index(td["pose"][b], PRESET))
             assert abs(heading - heading_index(td["pose"][b], PRESET) * PRESET.turn_rad) < 1e-5

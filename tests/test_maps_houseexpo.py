@@ -131,7 +131,7 @@ def test_by_ids_by_id_file_dir_and_tar_give_the_same_grids(test_docs, tmp_path) 
     for other in (by_file, from_dir, all_in_dir.subset([sorted(ids).index(i) for i in ids])):
         assert other.names == by_ids.names
         assert np.array_equal(other.occupancy.numpy(), by_ids.occupancy.numpy())
-        assert np.array_equal(other.spawn_cells.numpy(), by_ids.spawn_cells.numpy())
+        assert np.array_equal(other.spawn_bits.numpy(), by_ids.spawn_bits.numpy())
 
 
 @needs_data

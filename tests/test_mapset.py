@@ -9,6 +9,7 @@ import torch
 from explore.contract import FREE, OCCUPIED
 from explore.maps import MapError, MapSet, make_mapset, procedural_mapset
 from explore.sim.geometry import disc_offsets
+from explore.sim.spawn import draw_starts, hash31
 
 CELL = 1 / 16
 RADIUS = 0.2
@@ -38,7 +39,7 @@ def maps() -> MapSet:
 def test_spawn_cells_are_free_and_the_disc_fits(maps: MapSet) -> None:
     offsets = torch.from_numpy(disc_offsets(maps.robot_radius_m / maps.cell_size_m))
     for i in range(len(maps)):
-        cells = maps.spawn_cells[maps.spawn_offsets[i] : maps.spawn_offsets[i + 1]]
+        cells = maps.spawn_cells_of(i)
         assert cells.numel() > 0
         r, c = cells // maps.width, cells % maps.width
         h, w = maps.sizes[i].tolist()
@@ -52,13 +53,14 @@ def test_counts_are_consistent_and_padding_is_occupied(maps: MapSet) -> None:
     assert maps.height >= maps.sizes[:, 0].max() and maps.width >= maps.sizes[:, 1].max()
     assert (maps.component_free_cells <= maps.free_cells).all()
     assert (maps.component_free_cells > 0).all()
-    assert maps.spawn_offsets[0] == 0 and maps.spawn_offsets[-1] == maps.spawn_cells.numel()
+    for i in range(len(maps)):
+        assert maps.spawn_row_ends[i, -1] == maps.spawn_cells_of(i).numel()
     for i in range(len(maps)):
         h, w = maps.sizes[i].tolist()
         assert (maps.occupancy[i, h:] == OCCUPIED).all()
         assert (maps.occupancy[i, :, w:] == OCCUPIED).all()
         assert (maps.occupancy[i] == FREE).sum() == maps.free_cells[i]
-    assert maps.occupancy.dtype == torch.uint8 and maps.spawn_cells.dtype == torch.int64
+    assert maps.occupancy.dtype == torch.uint8 and maps.spawn_cells_of(0).dtype == torch.int64
 
 
 def test_spawn_region_is_the_largest_fit_component_and_coverage_counts_its_free_component() -> None:
@@ -67,12 +69,12 @@ def test_spawn_region_is_the_largest_fit_component_and_coverage_counts_its_free_
     wide = MapSet.from_grids([two_rooms(gap=12)], ["wide"], CELL, RADIUS)
     big_room = 30 * 38
     for ms in (closed, narrow):  # the robot cannot pass a 3-cell gap: spawn in the big room only
-        rows = ms.spawn_cells // ms.width
+        rows = ms.spawn_cells_of(0) // ms.width
         assert (rows <= 30).all()
     assert closed.component_free_cells.item() == big_room
     # A gap too narrow for the robot still joins the free component (the laser sees through it).
     assert narrow.component_free_cells.item() == big_room + 3 + 10 * 38
-    assert ((wide.spawn_cells // wide.width) > 31).any()
+    assert ((wide.spawn_cells_of(0) // wide.width) > 31).any()
 
 
 def test_robot_fits_nowhere_raises_naming_the_map() -> None:
@@ -120,9 +122,7 @@ def test_subset_reorders_maps_and_their_spawn_cells(maps: MapSet) -> None:
     assert sub.names == (maps.names[5], maps.names[1], maps.names[5])
     for j, i in enumerate([5, 1, 5]):
         assert torch.equal(sub.occupancy[j], maps.occupancy[i])
-        a = sub.spawn_cells[sub.spawn_offsets[j] : sub.spawn_offsets[j + 1]]
-        b = maps.spawn_cells[maps.spawn_offsets[i] : maps.spawn_offsets[i + 1]]
-        assert torch.equal(a, b)
+        assert torch.equal(sub.spawn_cells_of(j), maps.spawn_cells_of(i))
     assert sub.component_free_cells.tolist() == maps.component_free_cells[[5, 1, 5]].tolist()
     with pytest.raises(IndexError):
         maps.subset([len(maps)])
@@ -151,3 +151,22 @@ def test_make_mapset_rejects_unknown_source_listing_valid_ones() -> None:
     with pytest.raises(ValueError, match="houseexpo, procedural"):
         make_mapset("gibson")
     assert len(make_mapset("procedural", num_maps=2, seed=1)) == 2
+
+
+def test_grids_round_trip_through_the_bit_packed_canvas() -> None:
+    grids = [room_grid(20, 13), two_rooms(gap=12), room_grid(9, 41)]
+    packed = MapSet.from_grids(grids, ["a", "b", "c"], CELL, RADIUS)
+    for i, grid in enumerate(grids):
+        assert np.array_equal(packed.grid(i), grid)
+    assert torch.equal(packed.occupancy_of([2, 0]), packed.occupancy[[2, 0]])
+
+
+def test_draw_starts_picks_the_hashed_spawn_cell_in_row_major_order(maps: MapSet) -> None:
+    """The k-th cell of the row-major spawn list, k = hash % count (the documented draw)."""
+    map_index = torch.arange(len(maps)).repeat_interleave(20)
+    seed = torch.arange(map_index.numel()) * 7919
+    start, heading = draw_starts(map_index, seed, maps.spawn_bits, maps.spawn_row_ends, 8)
+    for m, s, cell, h in zip(map_index, seed, start.tolist(), heading.tolist(), strict=True):
+        cells = maps.spawn_cells_of(int(m))
+        assert cell == cells[hash31(m, s, torch.tensor(0)) % cells.numel()]
+        assert h == hash31(m, s, torch.tensor(1)) % 8

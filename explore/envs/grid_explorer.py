@@ -126,7 +126,7 @@ class GridExplorerEnv(EnvBase):
         self.params = params
         self.maps = maps.to(self.device)
         num = batch_size[0]
-        height, width = maps.occupancy.shape[1:]
+        height, width = maps.height, maps.width
         margin = params.margin_cells
         self.margin = margin
         self.grid_shape = (height + 2 * margin, -(-(width + 2 * margin) // 8) * 8)
@@ -258,11 +258,11 @@ class GridExplorerEnv(EnvBase):
     def _fill_grids(self, rows: torch.Tensor, map_index: torch.Tensor) -> None:
         """Torch path: the worlds of ``rows`` from their maps, their beliefs all unknown."""
         margin = self.margin
-        height, width = self.maps.occupancy.shape[1:]
+        height, width = self.maps.height, self.maps.width
         self._world[rows] = OCCUPIED
-        self._world[rows, margin : margin + height, margin : margin + width] = self.maps.occupancy[
-            map_index
-        ]
+        self._world[rows, margin : margin + height, margin : margin + width] = (
+            self.maps.occupancy_of(map_index)
+        )
         self._belief[rows] = UNKNOWN
 
     def _start_episodes(
@@ -270,9 +270,9 @@ class GridExplorerEnv(EnvBase):
     ) -> None:
         """Start poses and counters of ``rows`` (in place)."""
         maps, margin = self.maps, self.margin
-        width = maps.occupancy.shape[2]
+        width = maps.width
         start, heading = draw_starts(
-            map_index, start_seed, maps.spawn_cells, maps.spawn_offsets, self.params.num_headings
+            map_index, start_seed, maps.spawn_bits, maps.spawn_row_ends, self.params.num_headings
         )
         cell = torch.stack([start // width, start % width], dim=-1) + margin
         self._position[rows] = cell.to(torch.float32) + 0.5
@@ -333,7 +333,7 @@ class GridExplorerEnv(EnvBase):
 
     def _canvas(self, grids: torch.Tensor) -> torch.Tensor:
         """``[B, Hp, Wp]`` padded grids -> ``[B, H, W]`` view over the map canvas."""
-        height, width = self.maps.occupancy.shape[1:]
+        height, width = self.maps.height, self.maps.width
         return grids[:, self.margin : self.margin + height, self.margin : self.margin + width]
 
     def _coverage(self) -> torch.Tensor:
@@ -415,7 +415,7 @@ class GridExplorerEnv(EnvBase):
                 self._loaded,
                 rows,
                 map_index.numpy(),
-                self.maps.occupancy.numpy(),
+                self.maps.occupancy_bits.numpy(),
                 self.margin,
             )
             self._start_episodes(torch.from_numpy(rows), map_index, start_seed)

@@ -52,7 +52,7 @@ class GridExplorerGymEnv(gymnasium.Env):
             maps if maps is not None else procedural_mapset(100, seed=0), 1, params, seed=0
         )
         crop = self._env.params.crop_cells
-        height, width = self._env.maps.occupancy.shape[1:]
+        height, width = self._env.maps.height, self._env.maps.width
         pose_high = np.array([height, width, 2 * np.pi], dtype=np.float32)
         keys = {
             LOCAL_MAP_KEY: spaces.Box(0, OCCUPIED, (1, crop, crop), dtype=np.uint8),

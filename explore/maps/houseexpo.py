@@ -21,8 +21,9 @@ radius, ``max_side_cells``, ``on_error`` and a format version.
 
 Speed (this 2-core CPU): the official test split (``map_id_test.txt``, 10,538 ids, 468 missing
 from the archive) with ``max_side_cells=320, on_error="skip"`` (2,208 larger maps dropped, 7,862
-kept) loads from ``json.tar.gz`` in 34 s the first time and from the cache in 5.7 s (a 2.1 GB
-pack, mostly ``spawn_cells``).
+kept) loads from ``json.tar.gz`` in 34 s the first time and from the cache in 5.7 s. The
+train split less the validation list (18,442 maps kept) loads in 66 s the first time into a
+496 MB pack (27 KB a map: bit-packed cells and spawn cells; 5.0 GB before they were packed).
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-CACHE_FORMAT_VERSION = 1
+CACHE_FORMAT_VERSION = 2  # 2: MapSet format 2 (bit-packed cells)
 HOUSEEXPO_URL = "https://github.com/TeaganLi/HouseExpo"
 _OUTLINE_STEP_CELLS = 0.25
 _PROGRESS_MIN_MAPS = 100

@@ -44,6 +44,7 @@ from scipy import ndimage
 from explore.contract import FREE, OCCUPIED
 from explore.maps.errors import MapError
 from explore.sim.geometry import disc_offsets
+from explore.sim.grid import unpack_cells
 
 __all__ = ["MapSet", "MapStats", "analyse_grid", "robot_fit_mask"]
 
@@ -51,7 +52,7 @@ logger = logging.getLogger(__name__)
 
 OnError = Literal["raise", "skip"]
 CANVAS_MULTIPLE = 8
-_SAVE_FORMAT = 1
+_SAVE_FORMAT = 2  # 2: bit-packed occupancy and spawn cells
 
 
 def preview_names(names: Sequence[str], limit: int = 10) -> str:
@@ -88,13 +89,13 @@ class MapStats:
 
     Attributes:
         free_cells: number of FREE cells.
-        spawn_cells: ``[S]`` int64 flat indices ``r * W + c`` (``W`` = the map's width) of the main
-            region, ascending.
+        spawn_bits: ``[H, ceil(W / 8)]`` uint8 the cells of the main region, one bit per cell
+            (``np.packbits(..., axis=-1, bitorder="little")`` of the map's ``[H, W]`` mask).
         component_free_cells: FREE cells of the free component containing the main region.
     """
 
     free_cells: int
-    spawn_cells: np.ndarray
+    spawn_bits: np.ndarray
     component_free_cells: int
 
 
@@ -129,12 +130,12 @@ def analyse_grid(grid: np.ndarray, radius_cells: float, name: str = "map") -> Ma
             f"({int(free.sum())} free cells)"
         )
     main = int(np.argmax(np.bincount(fit_labels.ravel())[1:])) + 1
-    spawn = np.flatnonzero(fit_labels == main)
+    spawn = fit_labels == main
     free_labels, _ = ndimage.label(free)
-    component = free_labels.ravel()[spawn[0]]
+    component = free_labels.ravel()[np.argmax(spawn)]
     return MapStats(
         free_cells=int(free.sum()),
-        spawn_cells=spawn.astype(np.int64),
+        spawn_bits=np.packbits(spawn, axis=-1, bitorder="little"),
         component_free_cells=int(np.count_nonzero(free_labels == component)),
     )
 
@@ -144,15 +145,18 @@ class MapSet:
     """``N`` world maps packed on a common canvas (policy in the module docstring).
 
     Attributes:
-        occupancy: ``[N, H, W]`` uint8, FREE / OCCUPIED; map ``i`` at the top-left, padded with
-            OCCUPIED.
+        occupancy_bits: ``[N, H, W / 8]`` uint8, one bit per cell (1: OCCUPIED, 0: FREE), cell
+            ``(r, 8 k + j)`` in bit ``j`` of byte ``k`` of row ``r``; map ``i`` at the top-left,
+            padded with OCCUPIED. :attr:`occupancy` and :meth:`occupancy_of` unpack it.
         sizes: ``[N, 2]`` int64 true ``(height, width)`` of each map, in cells.
         free_cells: ``[N]`` int64 FREE cells of each map.
-        spawn_cells: ``[S]`` int64 flat canvas indices ``r * W + c`` of the cells of each map's
-            main region (where the robot disc fits), maps concatenated, ascending within a map.
-            The largest tensor of a pack: about 21,000 cells (170 KB) per HouseExpo map.
-        spawn_offsets: ``[N + 1]`` int64 CSR offsets: map ``i``'s spawn cells are
-            ``spawn_cells[spawn_offsets[i]:spawn_offsets[i + 1]]``.
+        spawn_bits: ``[N, H, W / 8]`` uint8 the cells of each map's main region (where the
+            robot disc fits), packed like ``occupancy_bits``; :meth:`spawn_cells_of` lists them.
+        spawn_row_ends: ``[N, H]`` int32 spawn cells of each map in canvas rows ``0 .. r``
+            (a running count; ``[:, -1]`` is each map's total), which lets
+            :func:`explore.sim.spawn.draw_starts` find the ``k``-th spawn cell without listing
+            them. Bits and counts take about 27 KB per 320 x 320 canvas, a tenth of the
+            cell list (21,000 int64 per HouseExpo map) they replace.
         component_free_cells: ``[N]`` int64 FREE cells of the free component that contains the
             main region (the coverage denominator); ``<= free_cells``.
         cell_size_m: edge of one cell in metres.
@@ -162,11 +166,11 @@ class MapSet:
         skip_reasons: one reason per entry of ``skipped``, same order.
     """
 
-    occupancy: torch.Tensor
+    occupancy_bits: torch.Tensor
     sizes: torch.Tensor
     free_cells: torch.Tensor
-    spawn_cells: torch.Tensor
-    spawn_offsets: torch.Tensor
+    spawn_bits: torch.Tensor
+    spawn_row_ends: torch.Tensor
     component_free_cells: torch.Tensor
     cell_size_m: float
     robot_radius_m: float
@@ -175,34 +179,52 @@ class MapSet:
     skip_reasons: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
-        n = self.occupancy.shape[0]
-        if self.occupancy.ndim != 3 or self.occupancy.dtype != torch.uint8:
-            raise ValueError(f"occupancy must be [N, H, W] uint8, got {self.occupancy.shape}")
+        bits = self.occupancy_bits
+        if bits.ndim != 3 or bits.dtype != torch.uint8:
+            raise ValueError(f"occupancy_bits must be [N, H, W / 8] uint8, got {bits.shape}")
+        n, height = bits.shape[:2]
         if (
             len(self.names) != n
             or self.sizes.shape != (n, 2)
-            or self.spawn_offsets.shape != (n + 1,)
+            or self.spawn_bits.shape != bits.shape
+            or self.spawn_row_ends.shape != (n, height)
         ):
-            raise ValueError("names, sizes and spawn_offsets must match the number of maps")
+            raise ValueError("names, sizes and the spawn tables must match the maps")
         if len(self.skipped) != len(self.skip_reasons):
             raise ValueError("skipped and skip_reasons must have the same length")
 
     def __len__(self) -> int:
-        return self.occupancy.shape[0]
+        return self.occupancy_bits.shape[0]
 
     @property
     def height(self) -> int:
         """Canvas height in cells."""
-        return self.occupancy.shape[1]
+        return self.occupancy_bits.shape[1]
 
     @property
     def width(self) -> int:
         """Canvas width in cells."""
-        return self.occupancy.shape[2]
+        return self.occupancy_bits.shape[2] * 8
+
+    def occupancy_of(self, index: torch.Tensor | Sequence[int]) -> torch.Tensor:
+        """``[K, H, W]`` uint8 FREE / OCCUPIED canvases of the maps at ``index`` ``[K]``."""
+        bits = unpack_cells(self.occupancy_bits[torch.as_tensor(index, device=self.device)])
+        return torch.where(bits, OCCUPIED, FREE).to(torch.uint8)
+
+    @property
+    def occupancy(self) -> torch.Tensor:
+        """``[N, H, W]`` uint8 FREE / OCCUPIED canvases of every map: ``N * H * W`` bytes
+        (2.5 GB for 24,000 HouseExpo maps), so for a few maps use :meth:`occupancy_of`."""
+        return self.occupancy_of(torch.arange(len(self), device=self.device))
+
+    def spawn_cells_of(self, index: int) -> torch.Tensor:
+        """``[S]`` int64 flat canvas indices ``r * W + c`` of map ``index``'s spawn cells,
+        ascending."""
+        return torch.nonzero(unpack_cells(self.spawn_bits[index]).flatten())[:, 0]
 
     @property
     def device(self) -> torch.device:
-        return self.occupancy.device
+        return self.occupancy_bits.device
 
     def to(self, device: torch.device | str) -> MapSet:
         """A copy with every tensor on ``device``."""
@@ -214,34 +236,17 @@ class MapSet:
         n = len(self)
         if idx.numel() and (idx.min() < -n or idx.max() >= n):
             raise IndexError(f"subset indices out of range for {n} maps")
-        idx = idx.cpu() % max(n, 1)
-        offsets = self.spawn_offsets.cpu()
-        counts = offsets[1:] - offsets[:-1]
-        new_counts = counts[idx]
-        new_offsets = torch.zeros(idx.numel() + 1, dtype=torch.int64)
-        torch.cumsum(new_counts, 0, out=new_offsets[1:])
-        # Gather the CSR rows: position within each row + the row's old start.
-        within = torch.arange(int(new_offsets[-1])) - torch.repeat_interleave(
-            new_offsets[:-1], new_counts
-        )
-        gather = torch.repeat_interleave(offsets[:-1][idx], new_counts) + within
-        dev = self.device
-        idx_d = idx.to(dev)
+        idx = (idx % max(n, 1)).to(self.device)
         return dataclasses.replace(
             self,
-            occupancy=self.occupancy[idx_d],
-            sizes=self.sizes[idx_d],
-            free_cells=self.free_cells[idx_d],
-            spawn_cells=self.spawn_cells[gather.to(dev)],
-            spawn_offsets=new_offsets.to(dev),
-            component_free_cells=self.component_free_cells[idx_d],
+            **{k: v[idx] for k, v in self._tensors().items()},
             names=tuple(self.names[i] for i in idx.tolist()),
         )
 
     def grid(self, index: int) -> np.ndarray:
         """Map ``index`` cut to its true size: ``[h, w]`` uint8 numpy array."""
         h, w = self.sizes[index].tolist()
-        return self.occupancy[index, :h, :w].cpu().numpy()
+        return self.occupancy_of([index])[0, :h, :w].cpu().numpy()
 
     def _tensors(self) -> dict[str, torch.Tensor]:
         return {
@@ -322,13 +327,13 @@ class MapSet:
         skips += dropped
         if not kept:
             raise MapError(f"no usable map among {len(grids)} (skipped: {len(skips)})")
-        occupancy, spawn_cells, spawn_offsets = _pack(kept)
+        occupancy_bits, spawn_bits, spawn_row_ends = _pack(kept)
         return cls(
-            occupancy=torch.from_numpy(occupancy),
+            occupancy_bits=torch.from_numpy(occupancy_bits),
             sizes=torch.tensor([g.shape for _, g, _ in kept], dtype=torch.int64),
             free_cells=torch.tensor([s.free_cells for *_, s in kept], dtype=torch.int64),
-            spawn_cells=torch.from_numpy(spawn_cells),
-            spawn_offsets=torch.from_numpy(spawn_offsets),
+            spawn_bits=torch.from_numpy(spawn_bits),
+            spawn_row_ends=torch.from_numpy(spawn_row_ends),
             component_free_cells=torch.tensor(
                 [s.component_free_cells for *_, s in kept], dtype=torch.int64
             ),
@@ -384,20 +389,24 @@ def _usable_maps(
 
 
 def _pack(kept: Sequence[_Kept]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The canvas policy: ``[N, H, W]`` uint8 occupancy of the kept maps, their ``[S]`` int64
-    spawn cells as flat canvas indices and the ``[N + 1]`` int64 CSR offsets into them."""
+    """The canvas policy: the kept maps' ``[N, H, W / 8]`` occupancy and spawn bits and their
+    ``[N, H]`` int32 running spawn counts per row (:class:`MapSet`'s attributes)."""
     height = _round_up(max(g.shape[0] for _, g, _ in kept))
     width = _round_up(max(g.shape[1] for _, g, _ in kept))
-    occupancy = np.full((len(kept), height, width), OCCUPIED, dtype=np.uint8)
-    spawn = []
+    occupancy = np.zeros((len(kept), height, width // 8), dtype=np.uint8)
+    spawn = np.zeros_like(occupancy)
+    row_ends = np.zeros((len(kept), height), dtype=np.int32)
+    canvas = np.empty((height, width), dtype=bool)
     for i, (_, g, stats) in enumerate(kept):
         h, w = g.shape
-        occupancy[i, :h, :w] = g
-        r, c = np.divmod(stats.spawn_cells, w)
-        spawn.append(r * width + c)
-    counts = np.array([s.size for s in spawn], dtype=np.int64)
-    offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    return occupancy, np.concatenate(spawn).astype(np.int64), offsets
+        canvas[:] = True
+        canvas[:h, :w] = g == OCCUPIED
+        occupancy[i] = np.packbits(canvas, axis=-1, bitorder="little")
+        canvas[:] = False
+        canvas[:h, :w] = np.unpackbits(stats.spawn_bits, axis=-1, count=w, bitorder="little")
+        spawn[i] = np.packbits(canvas, axis=-1, bitorder="little")
+        row_ends[i] = np.cumsum(canvas.sum(1))
+    return occupancy, spawn, row_ends
 
 
 def _round_up(n: int) -> int:

@@ -334,6 +334,17 @@ def fused_step(
 
 
 @numba.njit(cache=True, nogil=True)
+def _load_map(world: np.ndarray, bits: np.ndarray, margin: int) -> None:
+    """Write one ``[H, W / 8]`` bit-packed map into its ``[Hp, Wp]`` world at ``margin``."""
+    for r in range(bits.shape[0]):
+        out = world[margin + r]
+        for k in range(bits.shape[1]):
+            byte = bits[r, k]
+            for j in range(8):
+                out[margin + 8 * k + j] = OCCUPIED if (byte >> j) & 1 else FREE
+
+
+@numba.njit(cache=True, nogil=True)
 def start_rows(
     world: np.ndarray,
     belief: np.ndarray,
@@ -342,7 +353,7 @@ def start_rows(
     loaded: np.ndarray,
     rows: np.ndarray,
     map_index: np.ndarray,
-    occupancy: np.ndarray,
+    occupancy_bits: np.ndarray,
     margin: int,
 ) -> np.ndarray:
     """Start new episodes in ``rows``: forget what their beliefs know and load their maps.
@@ -355,14 +366,16 @@ def start_rows(
         loaded: ``[B]`` int64 map each world row holds (-1: none yet); updated.
         rows: ``[R]`` int64 rows to start.
         map_index: ``[R]`` int64 map of each of them.
-        occupancy: ``[N, H, W]`` uint8 maps, padded to the canvas with OCCUPIED.
+        occupancy_bits: ``[N, H, W / 8]`` uint8 maps, one bit per cell (1: OCCUPIED), padded to
+            the canvas with OCCUPIED (:attr:`explore.maps.MapSet.occupancy_bits`).
         margin: ``M`` cells.
 
     Returns:
         ``[R, 4]`` int64 ``(row_start, row_stop, col_start, col_stop)`` of the canvas box of
         ``observed`` cleared in each row (half-open, possibly empty).
     """
-    height, width = occupancy.shape[1:]
+    height, words = occupancy_bits.shape[1:]
+    width = 8 * words
     cleared = np.zeros((rows.shape[0], 4), dtype=np.int64)
     for i in range(rows.shape[0]):
         b = rows[i]
@@ -377,7 +390,7 @@ def start_rows(
         box[b, 0], box[b, 2] = _EMPTY_MIN, _EMPTY_MIN
         box[b, 1], box[b, 3] = _EMPTY_MAX, _EMPTY_MAX
         if loaded[b] != map_index[i]:
-            world[b, margin : margin + height, margin : margin + width] = occupancy[map_index[i]]
+            _load_map(world[b], occupancy_bits[map_index[i]], margin)
             loaded[b] = map_index[i]
     return cleared
 

@@ -22,6 +22,13 @@ def cell_of(position: torch.Tensor) -> torch.Tensor:
     return torch.floor(position).to(torch.int64)
 
 
+def unpack_cells(bits: torch.Tensor) -> torch.Tensor:
+    """``[*, W / 8]`` uint8 cell bits (bit ``j`` of byte ``k`` is cell ``8 k + j``, numpy's
+    ``packbits(..., bitorder="little")``) -> ``[*, W]`` bool."""
+    shifts = torch.arange(8, dtype=torch.uint8, device=bits.device)
+    return ((bits[..., None] >> shifts) & 1).flatten(-2).bool()
+
+
 def flat_offsets(offsets: torch.Tensor, width: int) -> torch.Tensor:
     """``[..., 2]`` int64 ``(d_row, d_col)`` -> ``[...]`` int64 flat offsets, rows of ``width``."""
     return offsets[..., 0] * width + offsets[..., 1]
