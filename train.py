@@ -55,7 +55,7 @@ from explore.agents.dqn import (
 from explore.contract import COVERAGE_KEY, EPISODE_REWARD_KEY, OBSERVATION_KEY, PLANNER_ACTION_KEY
 from explore.evaluation.metrics import coverage_at, coverage_auc
 from explore.evaluation.protocol import run_episodes
-from explore.memory import keep_freed_memory
+from explore.memory import keep_freed_memory, peak_rss_gb
 from explore.pipeline import eval_env_config, make_env, make_maps, planner_hint_channel
 
 logger = logging.getLogger("train")
@@ -394,6 +394,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
             collector.update_policy_weights_()
             elapsed = time.perf_counter() - start
             fresh["train/frames_per_s"] = (learner.frames - start_frames) / max(elapsed, 1e-9)
+            if (rss := peak_rss_gb()) is not None:
+                fresh["train/peak_rss_gb"] = rss
             progress.update(data.numel(), data, {**figures, **fresh})
             if schedule.evaluation_due(learner.frames):
                 progress.phase("evaluating")

@@ -11,6 +11,7 @@ user may call it too. It changes nothing where glibc is not the allocator.
 
 import ctypes
 import ctypes.util
+import sys
 
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_THRESHOLD = -3
@@ -35,3 +36,14 @@ def keep_freed_memory(mmap_threshold_bytes: int = 32 << 20) -> bool:
     return bool(mallopt(_M_MMAP_THRESHOLD, threshold)) and bool(
         mallopt(_M_TRIM_THRESHOLD, 2**31 - 1)
     )
+
+
+def peak_rss_gb() -> float | None:
+    """The most resident memory this process has held so far, in GB (10^9 bytes), or None
+    where the OS does not report it (``resource`` is Unix-only)."""
+    try:
+        import resource
+    except ImportError:
+        return None
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak * (1 if sys.platform == "darwin" else 1024) / 1e9  # macOS: bytes; Linux: KiB
