@@ -56,7 +56,13 @@ from explore.contract import COVERAGE_KEY, EPISODE_REWARD_KEY, OBSERVATION_KEY, 
 from explore.evaluation.metrics import coverage_at, coverage_auc
 from explore.evaluation.protocol import run_episodes
 from explore.memory import keep_freed_memory, peak_rss_gb
-from explore.pipeline import eval_env_config, make_env, make_maps, planner_hint_channel
+from explore.pipeline import (
+    eval_env_config,
+    make_env,
+    make_maps,
+    observation_levels,
+    planner_hint_channel,
+)
 
 logger = logging.getLogger("train")
 
@@ -97,6 +103,7 @@ def make_learner(cfg: DictConfig, env: EnvBase) -> Learner:
             cfg.env.frames,
             cfg.loss.n_steps,
             hint_channel=planner_hint_channel(cfg.env),
+            levels=observation_levels(env),
         ),
     )
 

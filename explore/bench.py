@@ -51,7 +51,7 @@ from explore.envs import GridExplorerEnv
 from explore.envs.grid_explorer import KERNELS
 from explore.maps import procedural_mapset
 from explore.memory import keep_freed_memory
-from explore.pipeline import make_env, make_maps, planner_hint_channel
+from explore.pipeline import make_env, make_maps, observation_levels, planner_hint_channel
 
 
 def _timed_steps(env, steps: int, warmup: int = 3) -> float:
@@ -149,7 +149,11 @@ def bench_training(batches: int) -> dict:
     optimizer = make_optimizer(cfg.optim, loss)
     shape = tuple(env.observation_spec[OBSERVATION_KEY].shape[-3:])
     buffer = make_buffer(
-        cfg.buffer, shape, cfg.env.frames, hint_channel=planner_hint_channel(cfg.env)
+        cfg.buffer,
+        shape,
+        cfg.env.frames,
+        hint_channel=planner_hint_channel(cfg.env),
+        levels=observation_levels(env),
     )
     total = cfg.collector.frames_per_batch * (batches + 1)
     collector = make_collector(cfg.collector, lambda: env, explorer, total, 0)

@@ -218,6 +218,10 @@ class ModelConfig:
 
     channels: list[int] = ranged(low=1, default_factory=lambda: [16, 32, 32])
     """output channels of each conv layer"""
+    kernels: list[int] = ranged(low=1, default_factory=lambda: [8, 4, 3])
+    """kernel side of each conv layer (configs/model/qnet_fast.yaml: [4, 4, 3])"""
+    strides: list[int] = ranged(low=1, default_factory=lambda: [4, 2, 1])
+    """stride of each conv layer"""
     hidden: int = ranged(256, 1)
     """width of the fully connected layer"""
     dueling: bool = False

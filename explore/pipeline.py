@@ -20,6 +20,7 @@ import logging
 from collections.abc import Collection, Sequence
 from pathlib import Path
 
+import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.envs import (
     CatFrames,
@@ -277,3 +278,21 @@ def eval_env_config(env_cfg: DictConfig, steps: int) -> DictConfig:
     env["frontier_field"]["progress_coef"] = 0.0
     env["max_steps"] = steps
     return OmegaConf.create(env)
+
+
+def observation_levels(env: TransformedEnv) -> tuple[int, ...]:
+    """How many values each channel of ``env``'s ``observation`` takes (``[0, high]``), from
+    the specs of the images :class:`~torchrl.envs.CatTensors` concatenates (its own output
+    spec keeps no bounds): 3 for a belief frame, 6 for the global map, 5 for the frontier
+    field, 4 for the planner hint. The replay memory packs each channel by it."""
+    cat = next(t for t in env.transform if isinstance(t, CatTensors))
+    spec = env.base_env.full_observation_spec.clone()
+    for transform in env.transform:
+        if transform is cat:
+            break
+        spec = transform.transform_observation_spec(spec)
+    levels = []
+    for key in cat.in_keys:
+        high = spec[key].space.high.flatten(0, -4).amax((0, -1, -2))  # [channels]
+        levels += (high.to(torch.int64) + 1).tolist()
+    return tuple(levels)

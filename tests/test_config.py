@@ -142,6 +142,8 @@ def test_the_shipped_policys_config_upgrades_keeping_every_value():
         "env.planner_hint.planner",
         "eval.steps",
         "logger.project",
+        "model.kernels",
+        "model.strides",
     }
     assert range_problems(upgraded, TrainConfig) == []
 

@@ -24,9 +24,9 @@ from explore.agents.checkpoint import (
     save_checkpoint,
 )
 from explore.agents.dqn import make_buffer, make_collector, make_explorer, make_q_actor
-from explore.agents.replay import CompactTransitions, bytes_per_transition, pack_bits, unpack_bits
+from explore.agents.replay import CompactTransitions, bytes_per_transition
 from explore.contract import OBSERVATION_KEY
-from explore.pipeline import make_env, make_maps, planner_hint_channel
+from explore.pipeline import make_env, make_maps, observation_levels, planner_hint_channel
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -45,14 +45,6 @@ def collected():
     data = torch.cat([batch.reshape(-1) for batch in collector])
     collector.shutdown()
     return data
-
-
-@pytest.mark.parametrize("bits", [1, 2, 4, 8])
-def test_pack_bits_round_trips(bits):
-    values = torch.randint(0, 2**bits, (3, 64), dtype=torch.uint8)
-    packed = pack_bits(values, bits)
-    assert packed.shape == (3, 64 * bits // 8)
-    assert torch.equal(unpack_bits(packed, bits), values)
 
 
 def test_compact_transitions_rebuild_both_observations_exactly(collected):
@@ -234,14 +226,17 @@ def test_the_planner_hint_channel_is_rebuilt_not_stored():
     collector.shutdown()
     shape = tuple(data[OBSERVATION_KEY].shape[-3:])
     assert shape[0] == 7  # 4 frames, global map, frontier field, planner hint
-    hinted = CompactTransitions(shape, hint_channel=planner_hint_channel(cfg.env))
+    levels = observation_levels(env)
+    assert levels == (3, 3, 3, 3, 6, 5, 4)
+    hinted = CompactTransitions(shape, hint_channel=planner_hint_channel(cfg.env), levels=levels)
     stored = hinted.inv(data.clone())
     rebuilt = hinted(stored)
     assert torch.equal(rebuilt[OBSERVATION_KEY], data[OBSERVATION_KEY])
     assert torch.equal(rebuilt["next", OBSERVATION_KEY], data["next", OBSERVATION_KEY])
-    full = CompactTransitions(shape).inv(data.clone())
-    # the hint channels of both observations, 64 x 64 at 4 bits a pixel
-    assert bytes_per_transition(full) - bytes_per_transition(stored) == 2 * 64 * 64 // 2
+    assert bytes_per_transition(stored) <= 10_000  # frames 5 x 820 B, 2 x 2 global x 1,366 B
+    full = CompactTransitions(shape, levels=levels).inv(data.clone())
+    # the hint channels of both observations, 64 x 64 at 4 values: 4 pixels a byte
+    assert bytes_per_transition(full) - bytes_per_transition(stored) == 2 * 64 * 64 // 4
     with pytest.raises(ValueError, match="is not the planner hint"):
         CompactTransitions(shape, hint_channel=5).inv(data.clone())  # the frontier field
 

@@ -6,21 +6,21 @@ the prioritized replay buffer (``buffer``), the collector (``collector``), the o
 (``optim``). The reference paper's Algorithm 1 is the loop in ``train.py``.
 """
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import torch
 from omegaconf import DictConfig
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.collectors import Collector, MultiSyncCollector
-from torchrl.data import LazyTensorStorage, TensorDictPrioritizedReplayBuffer
+from torchrl.data import TensorDictPrioritizedReplayBuffer
 from torchrl.data.postprocs import MultiStep
 from torchrl.envs import EnvBase
 from torchrl.modules import EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
 from explore.agents.qnet import QNetwork
-from explore.agents.replay import CompactTransitions
+from explore.agents.replay import CompactTransitions, RowGatherStorage
 from explore.contract import ACTION_MASK_KEY, OBSERVATION_KEY
 
 
@@ -32,6 +32,8 @@ def make_q_actor(cfg: DictConfig, env: EnvBase) -> QValueActor:
     net = QNetwork(
         in_channels=channels,
         channels=tuple(cfg.channels),
+        kernels=tuple(cfg.kernels),
+        strides=tuple(cfg.strides),
         hidden=cfg.hidden,
         dueling=cfg.dueling,
         input_size=env.observation_spec[OBSERVATION_KEY].shape[-1],
@@ -76,21 +78,25 @@ def make_buffer(
     num_frames: int,
     n_steps: int = 1,
     hint_channel: int | None = None,
+    levels: Sequence[int] | None = None,
 ):
-    """Proportional prioritized replay (alpha, beta) over bit-packed transitions
+    """Proportional prioritized replay (alpha, beta) over packed transitions
     (:class:`~explore.agents.replay.CompactTransitions`; ``hint_channel``: the observation's
-    planner-hint channel, rebuilt from the stored actions)."""
+    planner-hint channel, rebuilt from the stored actions; ``levels``: the values each channel
+    takes, :func:`explore.pipeline.observation_levels`), gathered by
+    :class:`~explore.agents.replay.RowGatherStorage`."""
     transform = CompactTransitions(
         observation_shape,
         num_frames=num_frames,
         shifted_next=n_steps == 1,
         hint_channel=hint_channel,
+        levels=levels,
     )
     return TensorDictPrioritizedReplayBuffer(
         alpha=cfg.alpha,
         beta=cfg.beta_init,
         priority_key="td_error",
-        storage=LazyTensorStorage(cfg.capacity),
+        storage=RowGatherStorage(cfg.capacity),
         batch_size=cfg.batch_size,
         transform=transform,
     )

@@ -1,6 +1,7 @@
 """The Q-network: a small convolutional net over the stacked uint8 observation."""
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from explore.contract import OCCUPIED
@@ -14,10 +15,19 @@ class QNetwork(nn.Module):
     hidden layer, narrower by default for CPU training), optionally with a dueling head
     ``Q = V + A - mean(A)`` (Wang et al., 2016).
 
+    The convolutions run in ``torch.channels_last`` (weights and input): oneDNN's CPU kernels
+    for these small-channel convolutions are about 1.5x faster in it than in NCHW. The memory
+    format changes neither the parameters' names and shapes nor the ``state_dict``. The input
+    scale is folded into the first convolution's weights, ``conv(x, w) / OCCUPIED = conv(x, w /
+    OCCUPIED)``, which saves a pass over the float input and is exact (every product and
+    partial sum only changes by the power of two ``OCCUPIED``).
+
     Args:
         in_channels: channels ``C`` of the observation.
         num_actions: output size.
         channels: output channels of the three convolutions.
+        kernels: kernel sides of the three convolutions (Nature DQN's 8, 4, 3 by default).
+        strides: their strides (4, 2, 1).
         hidden: width of the hidden layer.
         dueling: use a dueling head.
         input_size: spatial size of the (square) input.
@@ -28,21 +38,19 @@ class QNetwork(nn.Module):
         in_channels: int = 5,
         num_actions: int = 3,
         channels: tuple[int, int, int] = (32, 64, 64),
+        kernels: tuple[int, int, int] = (8, 4, 3),
+        strides: tuple[int, int, int] = (4, 2, 1),
         hidden: int = 512,
         dueling: bool = False,
         input_size: int = 64,
     ) -> None:
         super().__init__()
-        c1, c2, c3 = channels
-        self.trunk = nn.Sequential(
-            nn.Conv2d(in_channels, c1, 8, stride=4),
-            nn.ReLU(),
-            nn.Conv2d(c1, c2, 4, stride=2),
-            nn.ReLU(),
-            nn.Conv2d(c2, c3, 3, stride=1),
-            nn.ReLU(),
-            nn.Flatten(),
-        )
+        layers = []
+        for c_in, c_out, kernel, stride in zip(
+            (in_channels, *channels[:-1]), channels, kernels, strides, strict=True
+        ):
+            layers += [nn.Conv2d(c_in, c_out, kernel, stride=stride), nn.ReLU()]
+        self.trunk = nn.Sequential(*layers, nn.Flatten())
         with torch.no_grad():
             features = self.trunk(torch.zeros(1, in_channels, input_size, input_size)).shape[1]
         self.in_channels = in_channels
@@ -55,6 +63,7 @@ class QNetwork(nn.Module):
             if dueling
             else None
         )
+        self.to(memory_format=torch.channels_last)
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         """``[*B, C, H, W]`` uint8 -> ``[*B, num_actions]`` float32 Q-values."""
@@ -64,11 +73,21 @@ class QNetwork(nn.Module):
                 f"{self.in_channels} (shape {tuple(observation.shape)})"
             )
         batch = observation.shape[:-3]
-        x = observation.reshape(-1, *observation.shape[-3:]).to(torch.float32) / OCCUPIED
-        features = self.trunk(x)
+        x = observation.reshape(-1, *observation.shape[-3:])
+        x = x.contiguous(memory_format=torch.channels_last).to(torch.float32)
+        features = self._features(x)
         advantage = self.advantage(features)
         if self.value is None:
             q = advantage
         else:
             q = self.value(features) + advantage - advantage.mean(-1, keepdim=True)
         return q.reshape(*batch, -1)
+
+    def _features(self, x: torch.Tensor) -> torch.Tensor:
+        """``self.trunk(x / OCCUPIED)`` of ``[N, C, H, W]`` float32 pixel values, the scale
+        folded into the first convolution."""
+        first = self.trunk[0]
+        x = F.conv2d(x, first.weight * (1.0 / OCCUPIED), first.bias, first.stride)
+        for layer in self.trunk[1:]:
+            x = layer(x)
+        return x

@@ -1,0 +1,81 @@
+"""The Q-network: channels_last and the folded input scale compute what the plain net does."""
+
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from hydra import compose, initialize_config_dir
+
+from explore.agents.qnet import QNetwork
+from explore.config import validate_train_config  # also registers the train schema
+from explore.contract import OCCUPIED
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ROOT / "explore" / "policies" / "dqn_houseexpo.pt"
+
+
+def plain_q_values(net: QNetwork, observation: torch.Tensor) -> torch.Tensor:
+    """The network as written before channels_last and the fold: NCHW, ``x / OCCUPIED``."""
+    x = observation.to(torch.float32) / OCCUPIED
+    for conv in (layer for layer in net.trunk if isinstance(layer, torch.nn.Conv2d)):
+        x = F.relu(F.conv2d(x, conv.weight.contiguous(), conv.bias, conv.stride))
+    return net.advantage(x.flatten(1))
+
+
+def observations(channels: int, batch: int = 32) -> torch.Tensor:
+    generator = torch.Generator().manual_seed(0)
+    return torch.randint(0, 3, (batch, channels, 64, 64), dtype=torch.uint8, generator=generator)
+
+
+def test_folded_scale_is_exact_in_values_and_gradients():
+    torch.manual_seed(0)
+    net = QNetwork(5, channels=(16, 32, 32), hidden=64)
+    obs = observations(5)
+    unfolded = net.advantage(
+        net.trunk(obs.contiguous(memory_format=torch.channels_last).float() / OCCUPIED)
+    )
+    folded = net(obs)
+    assert torch.equal(folded, unfolded)
+    weight = net.trunk[0].weight
+    (grad_folded,) = torch.autograd.grad(folded.sum(), weight)
+    (grad_unfolded,) = torch.autograd.grad(unfolded.sum(), weight)
+    assert torch.equal(grad_folded, grad_unfolded)
+
+
+def test_shipped_policy_loads_and_gives_the_plain_networks_q_values():
+    state = torch.load(SHIPPED, weights_only=False)
+    model = state["config"]["model"]
+    net = QNetwork(7, channels=tuple(model["channels"]), hidden=model["hidden"])
+    prefix = "module.0.module."  # the QValueActor's TensorDictModule around the network
+    net.load_state_dict({k.removeprefix(prefix): v for k, v in state["q_network"].items()})
+    assert net.trunk[0].weight.is_contiguous(memory_format=torch.channels_last)
+    obs = observations(7)
+    with torch.no_grad():
+        torch.testing.assert_close(net(obs), plain_q_values(net, obs), rtol=1e-5, atol=1e-5)
+        assert torch.equal(net(obs).argmax(-1), plain_q_values(net, obs).argmax(-1))
+
+
+def test_a_channels_last_input_gives_the_same_q_values_as_an_nchw_one():
+    torch.manual_seed(0)
+    net = QNetwork(7, channels=(16, 32, 32), hidden=64)
+    obs = observations(7)
+    with torch.no_grad():
+        assert torch.equal(net(obs.contiguous(memory_format=torch.channels_last)), net(obs))
+        assert net(obs[None]).shape == (1, 32, 3)  # leading batch dimensions
+
+
+def test_qnet_fast_config_builds_a_4x4_first_convolution():
+    with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
+        cfg = compose(config_name="train", overrides=["model=qnet_fast"])
+    validate_train_config(cfg)
+    net = QNetwork(
+        5,
+        channels=tuple(cfg.model.channels),
+        kernels=tuple(cfg.model.kernels),
+        strides=tuple(cfg.model.strides),
+        hidden=cfg.model.hidden,
+    )
+    assert net.trunk[0].weight.shape == (16, 5, 4, 4) and net.trunk[0].stride == (4, 4)
+    obs = observations(5)
+    with torch.no_grad():
+        torch.testing.assert_close(net(obs), plain_q_values(net, obs), rtol=1e-5, atol=1e-5)
