@@ -11,9 +11,15 @@ from explore.maps import MapSet, generate_floor_plan
 from explore.sim.frontier import frontier_mask
 from explore.sim.geometry import disc_offsets
 from explore.sim.motion_search import (
+    FAR,
     SIDE,
     cast_view,
+    field_bound,
+    field_open,
+    field_scratch,
+    field_value,
     forward_ok,
+    frontier_box,
     geodesic,
     heuristic_offset,
     label_clusters,
@@ -51,7 +57,7 @@ def scratch(belief: np.ndarray) -> dict[str, np.ndarray]:
         "cast_mask": np.zeros(cells, dtype=np.int64),
         "cast_u": np.zeros((cells, TABLES.num_headings), dtype=np.int64),
         "cast_count": np.zeros((cells, TABLES.num_headings), dtype=np.int64),
-        "passes": np.zeros(TABLES.node_dr.shape[0], dtype=bool),
+        "heap": np.empty(3 * 200_000 + 8, dtype=np.int64),
     }
 
 
@@ -64,15 +70,15 @@ def search(belief, target, start, heading, stamp=1, work=None):
     robot = int(np.floor(start[0])) * width + int(np.floor(start[1]))
     slack = int((offset + 2 * reach) * SIDE)
     sources = np.flatnonzero(target)
-    dist = geodesic(belief, fits, sources, False, robot, slack)
-    bound = 2**30 if dist[robot] >= 2**30 else 2 * int(dist[robot]) + slack
+    field = field_scratch(belief.size)
+    field_open(sources, False, robot, slack, *field)
+    field_bound(belief, fits, *field)
     padded = np.float32(start[0]) + TABLES.margin, np.float32(start[1]) + TABLES.margin
     return pose_search(
         belief,
         fits,
         target,
-        dist,
-        bound,
+        *field,
         np.float32(padded[0]),
         np.float32(padded[1]),
         heading,
@@ -83,6 +89,9 @@ def search(belief, target, start, heading, stamp=1, work=None):
         TABLES.node_parent,
         TABLES.node_sector,
         TABLES.node_dist2,
+        TABLES.node_skip,
+        TABLES.node_rank,
+        TABLES.node_reach2,
         TABLES.view_mask,
         VIEW_RANGE2,
         1,
@@ -107,12 +116,75 @@ def sees(belief, target, padded_r, padded_c, heading, work) -> bool:
         TABLES.node_parent,
         TABLES.node_sector,
         TABLES.node_dist2,
+        TABLES.node_skip,
+        TABLES.node_rank,
+        TABLES.node_reach2,
         VIEW_RANGE2,
-        work["passes"],
         np.zeros(TABLES.num_headings, dtype=np.int64),
         np.zeros(TABLES.num_headings, dtype=np.int64),
     )
     return bool(mask & TABLES.view_mask[heading])
+
+
+def cast_in_laser_order(belief, target, r, c):
+    """:func:`cast_view` by its definition, walking every trie node in the laser's order."""
+    height, width = belief.shape
+    passes, mask = {}, 0
+    u, count = np.zeros(TABLES.num_headings, dtype=np.int64), np.zeros(TABLES.num_headings, int)
+    for n in np.argsort(TABLES.node_rank):
+        parent = TABLES.node_parent[n]
+        passes[n] = False
+        if parent >= 0 and not passes[parent]:
+            continue
+        rr, cc = r + TABLES.node_dr[n], c + TABLES.node_dc[n]
+        if not (0 <= rr < height and 0 <= cc < width):
+            continue
+        seen_from = r + TABLES.node_dr[parent], c + TABLES.node_dc[parent]
+        if belief[rr, cc] == UNKNOWN and parent >= 0 and TABLES.node_dist2[n] <= VIEW_RANGE2:
+            if target[seen_from]:
+                sector = TABLES.node_sector[n]
+                if not (mask >> sector) & 1:
+                    mask |= 1 << sector
+                    u[sector] = rr * width + cc
+                count[sector] += 1
+        passes[n] = belief[rr, cc] == FREE
+    return mask, u, count
+
+
+def test_cast_view_walks_the_trie_depth_first_as_the_laser_order_defines_it():
+    rng = np.random.default_rng(3)
+    belief = rng.choice([UNKNOWN, FREE, FREE, FREE, FREE, OCCUPIED], size=(70, 80)).astype(np.uint8)
+    belief[20:50, 25:55] = FREE
+    belief[30:34, 20:60] = UNKNOWN
+    _, frontier = layers(belief)
+    seeing = 0
+    for r, c in [(25, 40), (40, 30), (45, 50), (5, 5), (35, 75)]:
+        u = np.zeros(TABLES.num_headings, dtype=np.int64)
+        count = np.zeros(TABLES.num_headings, dtype=np.int64)
+        mask = cast_view(
+            belief,
+            frontier,
+            r,
+            c,
+            TABLES.node_dr,
+            TABLES.node_dc,
+            TABLES.node_parent,
+            TABLES.node_sector,
+            TABLES.node_dist2,
+            TABLES.node_skip,
+            TABLES.node_rank,
+            TABLES.node_reach2,
+            VIEW_RANGE2,
+            u,
+            count,
+        )
+        expected_mask, expected_u, expected_count = cast_in_laser_order(belief, frontier, r, c)
+        assert mask == expected_mask
+        sectors = [s for s in range(TABLES.num_headings) if (mask >> s) & 1]
+        assert u[sectors].tolist() == expected_u[sectors].tolist()
+        assert count.tolist() == expected_count.tolist()
+        seeing += len(sectors)
+    assert seeing > 10
 
 
 def brute_force_steps(belief, target, start, heading, max_depth=40) -> int | None:
@@ -236,11 +308,76 @@ def test_label_clusters_keeps_clusters_of_the_minimum_size():
     frontier[3, 10] = True  # diagonal neighbour: same cluster, 9 cells
     frontier[15, 15:18] = True  # 3 cells: dropped
     blacklist = np.zeros_like(frontier)
-    cells, starts = label_clusters(frontier, blacklist, 5)
+    cells, starts = clusters(frontier, blacklist, 5, [0, 20, 0, 20], mark=1)
     assert starts.tolist() == [0, 9]
     blacklist[2, 2:6] = True
-    cells, starts = label_clusters(frontier, blacklist, 5)
+    cells, starts = clusters(frontier, blacklist, 5, [0, 20, 0, 20], mark=2)
     assert starts.tolist() == [0, 5]
+
+
+SEEN = np.zeros(400 * 400, dtype=np.int32)
+
+
+def clusters(frontier, blacklist, min_cells, box, mark):
+    return label_clusters(
+        frontier,
+        blacklist,
+        min_cells,
+        np.array(box, dtype=np.int64),
+        SEEN,
+        mark,
+        np.empty(frontier.size, dtype=np.int64),
+    )
+
+
+def test_clusters_in_the_frontier_box_are_those_of_the_whole_map():
+    rng = np.random.default_rng(5)
+    frontier = np.zeros((60, 70), dtype=bool)
+    frontier[12:40, 20:55] = rng.random((28, 35)) < 0.3
+    blacklist = rng.random(frontier.shape) < 0.1
+    box = np.zeros(4, dtype=np.int64)
+    frontier_box(frontier, box)
+    rows, cols = np.nonzero(frontier)
+    assert box.tolist() == [rows.min(), rows.max() + 1, cols.min(), cols.max() + 1]
+    whole = clusters(frontier, blacklist, 3, [0, 60, 0, 70], mark=3)
+    inside = clusters(frontier, blacklist, 3, box, mark=4)
+    assert len(whole[1]) > 3
+    for a, b in zip(whole, inside, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_field_grown_on_demand_gives_the_geodesic_distances():
+    """A field read cell by cell (:func:`field_value`, as the A* reads it) gives what
+    :func:`geodesic` gives at once, for the targets' field and the robot's directed one, on
+    real beliefs of a rollout; one scratch serves several fields in turn."""
+    grid = generate_floor_plan(4, 16.0, side_m=(7.0, 9.0), num_rooms=(3, 4))
+    maps = MapSet.from_grids([grid], ["p4"], 1 / 16, 0.2)
+    env = GridExplorerEnv(maps, batch_size=1, params=PARAMS, seed=0)
+    td = env.reset()
+    rng = np.random.default_rng(0)
+    field = field_scratch(env.grid_shape[0] * env.grid_shape[1])
+    checked = 0
+    for step in range(30):
+        action = FORWARD if step % 3 else TURN_LEFT
+        td = env.step(td.set("action", torch.tensor([action])))["next"]
+        belief = env._belief[0].numpy()
+        fits, frontier = layers(belief)
+        free = np.flatnonzero(belief == FREE)
+        robot = int(rng.choice(free))
+        for sources, directed, stop, slack in (
+            (np.flatnonzero(frontier), False, robot, 300),
+            (np.array([robot]), True, -1, 0),
+        ):
+            expected = geodesic(belief, fits, sources, directed, stop, slack)
+            field_open(sources, directed, stop, slack, *field)
+            if stop >= 0:
+                d = expected[stop]
+                assert field_bound(belief, fits, *field) == (FAR if d >= FAR else 2 * d + slack)
+            cells = rng.permutation(belief.size)[:3000]
+            got = [field_value(belief, fits, int(cell), *field) for cell in cells]
+            np.testing.assert_array_equal(got, expected[cells])
+            checked += int((expected[cells] < FAR).sum())
+    assert checked > 1000
 
 
 def test_forward_ok_matches_the_env_move_on_the_known_map():

@@ -19,7 +19,10 @@ Every policy reads ``belief [B, H, W]``, ``pose [B, 3]`` and ``collided [B, 1]``
 ``is_init [B, 1]`` entry (TorchRL's ``InitTracker``) clears. A step, for each row:
 
 1. update the known-map layers (where the robot disc fits on known free cells, frontier cells)
-   inside the laser's reach of the robot (the only cells a step changes);
+   inside the laser's reach of the robot (the only cells a step changes), around the cells that
+   changed since the last step; a row whose layers and blacklist did not change keeps its
+   target cells, their geodesic field and its laser casts for the next search (the search
+   gives what it would give from scratch, only sooner);
 2. **commit**: while the target (the unknown cell the planned viewing pose reveals) is still
    unknown, the plan is not used up and the robot is where the plan expects it, take the plan's
    next action; a forward move is checked again against the known map before it is issued (the
@@ -64,11 +67,18 @@ from explore.contract import (
 from explore.sim.motion_search import (
     FAR,
     SIDE,
+    field_bound,
+    field_open,
+    field_restore,
+    field_save,
+    field_scratch,
     forward_ok,
+    frontier_box,
     geodesic,
     heuristic_offset,
     label_clusters,
     pose_search,
+    refresh_layers,
     search_tables,
     step_reach,
     update_layers,
@@ -80,6 +90,9 @@ INFO_GAIN = 1
 EXPLORE_LITE = 2
 
 _MAX_PLAN = 1024
+_MEMO_SOURCES = 4096  # target cells a row's memo holds at most
+_MEMO_CELLS = 16384  # geodesic field cells a row's memo holds at most
+_MEMO_CASTS = 64  # laser casts (cast_view) a row's memo holds at most
 
 
 @numba.njit(cache=True, nogil=True)
@@ -136,8 +149,10 @@ def _step_rows(
     heading: np.ndarray,
     reset: np.ndarray,
     collided: np.ndarray,
+    seen: np.ndarray,
     fits: np.ndarray,
     frontier: np.ndarray,
+    box: np.ndarray,
     blacklist: np.ndarray,
     plan: np.ndarray,
     plan_position: np.ndarray,
@@ -158,6 +173,9 @@ def _step_rows(
     node_parent: np.ndarray,
     node_sector: np.ndarray,
     node_dist2: np.ndarray,
+    node_skip: np.ndarray,
+    node_rank: np.ndarray,
+    node_reach2: np.ndarray,
     view_mask: np.ndarray,
     scratch_g: np.ndarray,
     scratch_stamp: np.ndarray,
@@ -167,12 +185,41 @@ def _step_rows(
     cast_mask: np.ndarray,
     cast_u: np.ndarray,
     cast_count: np.ndarray,
-    passes: np.ndarray,
+    search_heap: np.ndarray,
+    label_seen: np.ndarray,
+    label_buffer: np.ndarray,
+    target: np.ndarray,
+    field_dist: np.ndarray,
+    field_buckets: np.ndarray,
+    field_touched: np.ndarray,
+    field_meta: np.ndarray,
+    memo_valid: np.ndarray,
+    memo_sources: np.ndarray,
+    memo_count: np.ndarray,
+    memo_cells: np.ndarray,
+    memo_dist: np.ndarray,
+    memo_meta: np.ndarray,
+    memo_casts: np.ndarray,
+    memo_cast_cell: np.ndarray,
+    memo_cast_mask: np.ndarray,
+    memo_cast_u: np.ndarray,
+    memo_cast_count: np.ndarray,
     stamp: int,
     action: np.ndarray,
 ) -> int:
     """One policy step for every row (module docstring); writes ``action [B]`` int64 and the
-    row state in place, returns the next search stamp. A plan is followed only while the robot
+    row state in place, returns the next search stamp. ``seen [B, H, W]`` uint8 is the belief
+    the layers were computed from (:func:`~explore.sim.motion_search.refresh_layers`);
+    ``box [B, 4]`` int64 bounds each row's frontier cells
+    (:func:`~explore.sim.motion_search.label_clusters`); ``target [H, W]`` bool is all False
+    between calls; the arguments from ``scratch_g`` to ``field_meta`` are
+    scratch. ``memo_*`` (``NEAREST`` only): where ``memo_valid [B]``, neither the layers nor
+    the blacklist changed since the row's last search, so its target cells (``memo_sources
+    [B, S]``, ``memo_count [B]``) are still those, and so is the geodesic field of them that
+    the search grew (:func:`~explore.sim.motion_search.field_save`), and so are the laser casts
+    it made (``memo_casts [B]`` of them: cell ``[B, M]``, mask ``[B, M]``, unknown cells and
+    counts ``[B, M, K]``); the next search starts from them instead of labelling clusters,
+    growing the field and casting there again. A plan is followed only while the robot
     is in the pose the plan expects (padded float32 position and heading, bit for bit): a robot
     that does something else (a policy that only reads the planner's hint) gets a new plan.
 
@@ -199,22 +246,29 @@ def _step_rows(
         cc = np.int64(np.floor(pos[b, 1])) - margin
         if reset[b]:
             update_layers(row_belief, fits[b], frontier[b], disc_half_width, 0, height, 0, width)
+            seen[b] = row_belief
+            memo_valid[b] = False
+            frontier_box(frontier[b], box[b])
             blacklist[b] = False
             plan_len[b] = 0
             target_u[b] = -1
             no_goal[b] = False
             known_at_forgive[b] = 0
-        else:
-            update_layers(
-                row_belief,
-                fits[b],
-                frontier[b],
-                disc_half_width,
-                cr - window,
-                cr + window + 1,
-                cc - window,
-                cc + window + 1,
-            )
+        elif refresh_layers(
+            row_belief,
+            seen[b],
+            fits[b],
+            frontier[b],
+            disc_half_width,
+            cr - window,
+            cr + window + 1,
+            cc - window,
+            cc + window + 1,
+        ):
+            memo_valid[b] = False
+        if not reset[b]:
+            box[b, 0], box[b, 1] = min(box[b, 0], cr - window), max(box[b, 1], cr + window + 1)
+            box[b, 2], box[b, 3] = min(box[b, 2], cc - window), max(box[b, 3], cc + window + 1)
         if collided[b]:
             plan_len[b] = 0
         # 2. commit. The plan step whose pose the robot is in: the next one, or the last one
@@ -229,6 +283,7 @@ def _step_rows(
             arrived = step < 0 and plan_pos[b] == plan_len[b] > 0
             if arrived or timer[b] > plan_len[b] + timeout:  # blacklist: progress timeout
                 _blacklist_around(blacklist[b], row_belief, target_u[b])
+                memo_valid[b] = False
                 step = -1
         else:
             step = -1  # revealed: a new plan
@@ -248,61 +303,92 @@ def _step_rows(
         timer[b] = 0
         action[b] = TURN_LEFT
         robot = np.array([cr * width + cc], dtype=np.int64)
+        slack = int((offset + 2 * reach) * SIDE)
         tries = 0
         while tries < max_tries:
-            cells, starts = label_clusters(frontier[b], blacklist[b], min_cells)
-            num_clusters = starts.shape[0] - 1
-            if num_clusters == 0:
-                known = 0
-                for value in row_belief.reshape(-1):
-                    known += value != UNKNOWN
-                if blacklist[b].any() and known >= known_at_forgive[b] + forgive_cells:
-                    blacklist[b] = False  # 4. forgive once per map
-                    known_at_forgive[b] = known
-                    continue
-                break
-            target = np.zeros((height, width), dtype=np.bool_)
-            chosen = -1
-            if objective == NEAREST:
-                for i in range(cells.shape[0]):
-                    target.reshape(-1)[cells[i]] = True
-            else:
-                robot_dist = geodesic(row_belief, fits[b], robot, True, -1, 0)
-                tried = np.zeros(num_clusters, dtype=np.bool_)
-                chosen = _choose(
-                    objective,
-                    row_belief,
-                    cells,
-                    starts,
-                    robot_dist,
-                    tried,
-                    cell_m,
-                    range_cells,
-                    lambda_,
-                    potential_scale,
-                    gain_scale,
+            memo = objective == NEAREST and memo_valid[b]
+            if memo:
+                sources = memo_sources[b, : memo_count[b]].copy()
+                field_restore(
+                    robot[0],
+                    memo_cells[b],
+                    memo_dist[b],
+                    memo_meta[b],
+                    field_dist,
+                    field_buckets,
+                    field_touched,
+                    field_meta,
                 )
-                if chosen < 0:  # none reachable at all
-                    for i in range(cells.shape[0]):
-                        blacklist[b].reshape(-1)[cells[i]] = True
-                    tries += 1
-                    continue
-                for i in range(starts[chosen], starts[chosen + 1]):
-                    target.reshape(-1)[cells[i]] = True
-            sources = np.nonzero(target.ravel())[0]
-            slack = int((offset + 2 * reach) * SIDE)
-            target_dist = geodesic(row_belief, fits[b], sources, False, robot[0], slack)
-            bound = target_dist[robot[0]]
-            bound = FAR if bound >= FAR else 2 * bound + slack
+            else:
+                stamp += 1
+                cells, starts = label_clusters(
+                    frontier[b], blacklist[b], min_cells, box[b], label_seen, stamp, label_buffer
+                )
+                num_clusters = starts.shape[0] - 1
+                if num_clusters == 0:
+                    known = 0
+                    for value in row_belief.reshape(-1):
+                        known += value != UNKNOWN
+                    if blacklist[b].any() and known >= known_at_forgive[b] + forgive_cells:
+                        blacklist[b] = False  # 4. forgive once per map
+                        known_at_forgive[b] = known
+                        memo_valid[b] = False
+                        continue
+                    break
+                if objective == NEAREST:
+                    sources = np.sort(cells)
+                else:
+                    robot_dist = geodesic(row_belief, fits[b], robot, True, -1, 0)
+                    tried = np.zeros(num_clusters, dtype=np.bool_)
+                    chosen = _choose(
+                        objective,
+                        row_belief,
+                        cells,
+                        starts,
+                        robot_dist,
+                        tried,
+                        cell_m,
+                        range_cells,
+                        lambda_,
+                        potential_scale,
+                        gain_scale,
+                    )
+                    if chosen < 0:  # none reachable at all
+                        for i in range(cells.shape[0]):
+                            blacklist[b].reshape(-1)[cells[i]] = True
+                        tries += 1
+                        continue
+                    sources = np.sort(cells[starts[chosen] : starts[chosen + 1]])
+                field_open(
+                    sources,
+                    False,
+                    robot[0],
+                    slack,
+                    field_dist,
+                    field_buckets,
+                    field_touched,
+                    field_meta,
+                )
+            for i in range(sources.shape[0]):
+                target.reshape(-1)[sources[i]] = True
+            field_bound(row_belief, fits[b], field_dist, field_buckets, field_touched, field_meta)
             gain = min_gain
             while True:  # a pose revealing min_gain cells, else any viewing pose
                 stamp += 1
+                for k in range(memo_casts[b] if memo else 0):
+                    cell = memo_cast_cell[b, k]
+                    cast_stamp[cell] = stamp
+                    cast_mask[cell] = memo_cast_mask[b, k]
+                    cast_u[cell] = memo_cast_u[b, k]
+                    cast_count[cell] = memo_cast_count[b, k]
                 actions, positions, headings, u = pose_search(
                     row_belief,
                     fits[b],
                     target,
-                    target_dist,
-                    bound,
+                    field_dist,
+                    field_buckets,
+                    field_touched,
+                    field_meta,
                     pos[b, 0],
                     pos[b, 1],
                     heading[b],
@@ -313,6 +399,9 @@ def _step_rows(
                     node_parent,
                     node_sector,
                     node_dist2,
+                    node_skip,
+                    node_rank,
+                    node_reach2,
                     view_mask,
                     view_range2,
                     gain,
@@ -327,16 +416,35 @@ def _step_rows(
                     cast_mask,
                     cast_u,
                     cast_count,
-                    passes,
+                    search_heap,
                     stamp,
                 )
                 if actions.shape[0] > 0 or gain <= 1:
                     break
                 gain = 1
+            for i in range(sources.shape[0]):
+                target.reshape(-1)[sources[i]] = False
+            if objective == NEAREST and sources.shape[0] <= memo_sources.shape[1]:
+                memo_sources[b, : sources.shape[0]] = sources
+                memo_count[b] = sources.shape[0]
+                memo_valid[b] = field_save(
+                    field_dist, field_touched, field_meta, memo_cells[b], memo_dist[b], memo_meta[b]
+                )
+                casts = 0
+                for i in range(field_meta[2]):  # the search casts only on cells the field reached
+                    cell = field_touched[i]
+                    if cast_stamp[cell] == stamp and casts < memo_cast_cell.shape[1]:
+                        memo_cast_cell[b, casts] = cell
+                        memo_cast_mask[b, casts] = cast_mask[cell]
+                        memo_cast_u[b, casts] = cast_u[cell]
+                        memo_cast_count[b, casts] = cast_count[cell]
+                        casts += 1
+                memo_casts[b] = casts
             tries += 1
             if actions.shape[0] == 0 or actions.shape[0] > plan.shape[1]:
                 for i in range(sources.shape[0]):
                     blacklist[b].reshape(-1)[sources[i]] = True
+                memo_valid[b] = False
                 continue
             count = actions.shape[0]
             plan[b, :count] = actions
@@ -477,8 +585,10 @@ class MotionFrontierPlanner(TensorDictModuleBase):
             raise ValueError(f"maps of {height}x{width} cells are too large for the planner")
         self._state = {
             "reset": np.ones(num, dtype=bool),
+            "seen": np.zeros((num, height, width), dtype=np.uint8),
             "fits": np.zeros((num, height, width), dtype=bool),
             "frontier": np.zeros((num, height, width), dtype=bool),
+            "box": np.zeros((num, 4), dtype=np.int64),
             "blacklist": np.zeros((num, height, width), dtype=bool),
             "plan": np.zeros((num, _MAX_PLAN), dtype=np.int8),
             "plan_position": np.zeros((num, _MAX_PLAN, 2), dtype=np.float32),
@@ -497,8 +607,26 @@ class MotionFrontierPlanner(TensorDictModuleBase):
             "cast_mask": np.zeros(cells, dtype=np.int64),
             "cast_u": np.zeros((cells, self.tables.num_headings), dtype=np.int64),
             "cast_count": np.zeros((cells, self.tables.num_headings), dtype=np.int64),
-            "passes": np.zeros(self.tables.node_dr.shape[0], dtype=bool),
+            "search_heap": np.empty(3 * int(self._int_config[3]) + 8, dtype=np.int64),
+            "label_seen": np.zeros(cells, dtype=np.int32),
+            "label_buffer": np.empty(cells, dtype=np.int64),
+            "target": np.zeros((height, width), dtype=bool),
         }
+        fields = ("field_dist", "field_buckets", "field_touched", "field_meta")
+        self._state.update(zip(fields, field_scratch(cells), strict=True))
+        self._state.update(
+            memo_valid=np.zeros(num, dtype=bool),
+            memo_sources=np.zeros((num, _MEMO_SOURCES), dtype=np.int64),
+            memo_count=np.zeros(num, dtype=np.int64),
+            memo_cells=np.zeros((num, _MEMO_CELLS), dtype=np.int32),
+            memo_dist=np.zeros((num, _MEMO_CELLS), dtype=np.int32),
+            memo_meta=np.zeros((num, self._state["field_meta"].shape[0]), dtype=np.int64),
+            memo_casts=np.zeros(num, dtype=np.int64),
+            memo_cast_cell=np.zeros((num, _MEMO_CASTS), dtype=np.int64),
+            memo_cast_mask=np.zeros((num, _MEMO_CASTS), dtype=np.int64),
+            memo_cast_u=np.zeros((num, _MEMO_CASTS, self.tables.num_headings), dtype=np.int64),
+            memo_cast_count=np.zeros((num, _MEMO_CASTS, self.tables.num_headings), dtype=np.int64),
+        )
         self._stamp = 0
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -527,8 +655,10 @@ class MotionFrontierPlanner(TensorDictModuleBase):
             heading,
             state["reset"],
             collided,
+            state["seen"],
             state["fits"],
             state["frontier"],
+            state["box"],
             state["blacklist"],
             state["plan"],
             state["plan_position"],
@@ -549,6 +679,9 @@ class MotionFrontierPlanner(TensorDictModuleBase):
             tables.node_parent,
             tables.node_sector,
             tables.node_dist2,
+            tables.node_skip,
+            tables.node_rank,
+            tables.node_reach2,
             tables.view_mask,
             state["scratch_g"],
             state["scratch_stamp"],
@@ -558,7 +691,25 @@ class MotionFrontierPlanner(TensorDictModuleBase):
             state["cast_mask"],
             state["cast_u"],
             state["cast_count"],
-            state["passes"],
+            state["search_heap"],
+            state["label_seen"],
+            state["label_buffer"],
+            state["target"],
+            state["field_dist"],
+            state["field_buckets"],
+            state["field_touched"],
+            state["field_meta"],
+            state["memo_valid"],
+            state["memo_sources"],
+            state["memo_count"],
+            state["memo_cells"],
+            state["memo_dist"],
+            state["memo_meta"],
+            state["memo_casts"],
+            state["memo_cast_cell"],
+            state["memo_cast_mask"],
+            state["memo_cast_u"],
+            state["memo_cast_count"],
             self._stamp,
             action,
         )

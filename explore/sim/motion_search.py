@@ -62,11 +62,16 @@ class SearchTables:
             them to its float32 positions.
         disc_half_width: ``[2 R + 1]`` int64: the robot disc covers, on row offset ``dr``
             (``|dr| <= R``), the columns within ``disc_half_width[dr + R]`` of its centre cell.
-        node_dr, node_dc: ``[N]`` int64 cell offset of each laser trie node from the robot cell.
-        node_parent: ``[N]`` int64 parent node (-1 for the sector roots); parents come first.
+        node_dr, node_dc: ``[N]`` int64 cell offset of each laser trie node from the robot cell;
+            the nodes are in depth-first order (a node, then its subtrees).
+        node_parent: ``[N]`` int64 parent node (-1 for the sector roots).
         node_sector: ``[N]`` int64 laser sector of each node.
         node_dist2: ``[N]`` float64 squared distance of the node's cell centre from the robot's
             cell centre, cells^2.
+        node_skip: ``[N]`` int64 the node after the subtree of each node.
+        node_rank: ``[N]`` int64 the node's place in the env's laser order (by level: a beam
+            cell before every cell further along any beam).
+        node_reach2: ``[N]`` float64 the smallest ``node_dist2`` in the node's subtree.
         view_mask: ``[K]`` int64 bit mask of the sectors in the field of view of each heading.
         margin: the env's occupied margin in cells (padded position = pose + margin).
     """
@@ -78,6 +83,9 @@ class SearchTables:
     node_parent: np.ndarray
     node_sector: np.ndarray
     node_dist2: np.ndarray
+    node_skip: np.ndarray
+    node_rank: np.ndarray
+    node_reach2: np.ndarray
     view_mask: np.ndarray
     margin: int
 
@@ -100,6 +108,16 @@ def search_tables(params: SimParams) -> SearchTables:
     for node in range(starts[1], len(parent)):
         sector[node] = sector[parent[node]]
     offsets = laser.cell_offsets.numpy()[laser.node_cell.numpy()]
+    order, skip = _depth_first(parent)
+    new_index = np.empty_like(order)
+    new_index[order] = np.arange(len(order))
+    parent = np.where(parent[order] >= 0, new_index[np.maximum(parent[order], 0)], -1)
+    offsets, sector = offsets[order], sector[order]
+    dist2 = (offsets.astype(np.float64) ** 2).sum(1)
+    reach2 = dist2.copy()
+    for node in range(len(order) - 1, -1, -1):  # children come after their parent
+        if parent[node] >= 0:
+            reach2[parent[node]] = min(reach2[parent[node]], reach2[node])
     disc = disc_offsets(params.robot_radius_cells)
     reach = int(np.abs(disc[:, 0]).max())
     half_width = np.array(
@@ -114,10 +132,35 @@ def search_tables(params: SimParams) -> SearchTables:
         node_dc=np.ascontiguousarray(offsets[:, 1]),
         node_parent=parent,
         node_sector=sector,
-        node_dist2=(offsets.astype(np.float64) ** 2).sum(1),
+        node_dist2=dist2,
+        node_skip=skip,
+        node_rank=order,
+        node_reach2=reach2,
         view_mask=(in_view * (1 << np.arange(num))[None, :]).sum(1).astype(np.int64),
         margin=params.margin_cells,
     )
+
+
+def _depth_first(parent: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Depth-first order of a forest given by ``parent`` ``[N]`` int64 (-1: a root; parents
+    before children), children by index: ``(order [N]`` old index of each new node, ``skip [N]``
+    new index after each new node's subtree)."""
+    children: list[list[int]] = [[] for _ in parent]
+    roots = []
+    for node, up in enumerate(parent):
+        (children[up] if up >= 0 else roots).append(node)
+    order, skip = [], np.zeros(len(parent), dtype=np.int64)
+    stack = [(node, False) for node in reversed(roots)]
+    while stack:
+        node, done = stack.pop()
+        if done:
+            skip[node] = len(order)
+            continue
+        order.append(node)
+        stack.append((node, True))
+        stack.extend((child, False) for child in reversed(children[node]))
+    order = np.array(order, dtype=np.int64)
+    return order, skip[order]
 
 
 def heuristic_offset(view_range_cells: float) -> float:
@@ -250,6 +293,49 @@ def update_layers(
 
 
 @numba.njit(cache=True, nogil=True)
+def refresh_layers(
+    belief: np.ndarray,
+    seen: np.ndarray,
+    fits: np.ndarray,
+    frontier: np.ndarray,
+    half_width: np.ndarray,
+    row0: int,
+    row1: int,
+    col0: int,
+    col1: int,
+) -> bool:
+    """Bring the layers of :func:`update_layers` up to date inside rows ``[row0, row1)`` x
+    cols ``[col0, col1)``, recomputing them only around the cells where ``belief`` differs
+    from ``seen`` (``[H, W]`` uint8, the belief the layers were computed from; updated in
+    place). A layer cell depends on the belief within the disc's reach (and its 4-neighbours),
+    so the cells compared are the box grown by that reach, and the layers recomputed are those
+    within that reach of a changed cell: the same layers as :func:`update_layers` on the box.
+    Returns whether any cell changed."""
+    height, width = belief.shape
+    grow_r = max((half_width.shape[0] - 1) // 2, 1)
+    grow_c = max(half_width.max(), 1)
+    lo_r, hi_r, lo_c, hi_c = height, -1, width, -1
+    for r in range(max(row0 - grow_r, 0), min(row1 + grow_r, height)):
+        for c in range(max(col0 - grow_c, 0), min(col1 + grow_c, width)):
+            if belief[r, c] != seen[r, c]:
+                seen[r, c] = belief[r, c]
+                lo_r, hi_r = min(lo_r, r), max(hi_r, r)
+                lo_c, hi_c = min(lo_c, c), max(hi_c, c)
+    if hi_r >= 0:
+        update_layers(
+            belief,
+            fits,
+            frontier,
+            half_width,
+            lo_r - grow_r,
+            hi_r + grow_r + 1,
+            lo_c - grow_c,
+            hi_c + grow_c + 1,
+        )
+    return hi_r >= 0
+
+
+@numba.njit(cache=True, nogil=True)
 def forward_ok(
     fits: np.ndarray, pos_r: float, pos_c: float, heading: int, substeps: np.ndarray, margin: int
 ) -> bool:
@@ -266,54 +352,301 @@ def forward_ok(
 
 @numba.njit(cache=True, nogil=True)
 def label_clusters(
-    frontier: np.ndarray, blacklist: np.ndarray, min_cells: int
+    frontier: np.ndarray,
+    blacklist: np.ndarray,
+    min_cells: int,
+    box: np.ndarray,
+    seen: np.ndarray,
+    mark: int,
+    buffer: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Clusters of frontier cells: 8-connected components of ``frontier & ~blacklist`` (both
     ``[H, W]`` bool) with at least ``min_cells`` cells.
 
+    Args:
+        box: ``[4]`` int64 rows ``[box[0], box[1])`` x cols ``[box[2], box[3])`` that hold every
+            frontier cell (the whole map, or less when the caller knows where they are: the
+            clusters are the same, found in the same raster order).
+        seen: ``[H * W]`` int32 scratch: a cell is labelled where it equals ``mark``, which must
+            differ from every earlier call's.
+        buffer: ``[H * W]`` int64 scratch.
+
     Returns:
-        ``cells [M]`` int64 flat cells of the kept clusters grouped by cluster, and
-        ``starts [C + 1]`` int64 (cluster ``i`` holds ``cells[starts[i]:starts[i + 1]]``).
+        ``cells [M]`` int64 flat cells of the kept clusters grouped by cluster (each in the
+        order of a breadth-first walk from its first cell in raster order), and ``starts [C + 1]``
+        int64 (cluster ``i`` holds ``cells[starts[i]:starts[i + 1]]``).
     """
     height, width = frontier.shape
-    label = np.full(height * width, -1, dtype=np.int32)
-    cells = np.empty(height * width, dtype=np.int64)
     starts = [0]
     count = 0
-    for seed in range(height * width):
-        r0, c0 = seed // width, seed % width
-        if label[seed] != -1 or not frontier[r0, c0] or blacklist[r0, c0]:
-            continue
-        first = count
-        cluster = len(starts) - 1
-        label[seed] = cluster
-        cells[count] = seed
-        count += 1
-        head = first
-        while head < count:
-            cell = cells[head]
-            head += 1
-            r, c = cell // width, cell % width
-            for dr in range(-1, 2):
-                for dc in range(-1, 2):
-                    rr, cc = r + dr, c + dc
-                    if rr < 0 or rr >= height or cc < 0 or cc >= width:
-                        continue
-                    nb = rr * width + cc
-                    if label[nb] == -1 and frontier[rr, cc] and not blacklist[rr, cc]:
-                        label[nb] = cluster
-                        cells[count] = nb
-                        count += 1
-        if count - first < min_cells:
-            for i in range(first, count):
-                label[cells[i]] = -2  # labelled, too small to keep
-            count = first
-        else:
-            starts.append(count)
-    return cells[:count].copy(), np.array(starts, dtype=np.int64)
+    for r0 in range(max(box[0], 0), min(box[1], height)):
+        for c0 in range(max(box[2], 0), min(box[3], width)):
+            seed = r0 * width + c0
+            if not frontier[r0, c0] or blacklist[r0, c0] or seen[seed] == mark:
+                continue
+            first = count
+            seen[seed] = mark
+            buffer[count] = seed
+            count += 1
+            head = first
+            while head < count:
+                cell = buffer[head]
+                head += 1
+                r, c = cell // width, cell % width
+                for dr in range(-1, 2):
+                    for dc in range(-1, 2):
+                        rr, cc = r + dr, c + dc
+                        if rr < 0 or rr >= height or cc < 0 or cc >= width:
+                            continue
+                        nb = rr * width + cc
+                        if seen[nb] != mark and frontier[rr, cc] and not blacklist[rr, cc]:
+                            seen[nb] = mark
+                            buffer[count] = nb
+                            count += 1
+            if count - first < min_cells:
+                count = first  # labelled, too small to keep
+            else:
+                starts.append(count)
+    return buffer[:count].copy(), np.array(starts, dtype=np.int64)
+
+
+@numba.njit(cache=True, nogil=True)
+def frontier_box(frontier: np.ndarray, box: np.ndarray) -> None:
+    """Write into ``box`` ``[4]`` int64 the bounding rows and cols ``[r0, r1, c0, c1)`` of the
+    true cells of ``frontier`` ``[H, W]`` bool (an empty box when there are none)."""
+    height, width = frontier.shape
+    box[0], box[1], box[2], box[3] = height, 0, width, 0
+    for r in range(height):
+        for c in range(width):
+            if frontier[r, c]:
+                box[0], box[1] = min(box[0], r), max(box[1], r + 1)
+                box[2], box[3] = min(box[2], c), max(box[3], c + 1)
 
 
 # ------------------------------------------------------------------- geodesics
+
+
+_BUCKETS = 8  # a circular bucket per distance, more than the longest step (DIAGONAL)
+FIELD_META = 7 + _BUCKETS
+"""Length of a geodesic field's ``meta`` array (:func:`field_open`)."""
+
+
+@numba.njit(cache=True, nogil=True)
+def field_scratch(cells: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Empty ``(dist, buckets, touched, meta)`` of :func:`field_open` for maps of ``cells``
+    cells."""
+    return (
+        np.full(cells, FAR, dtype=np.int32),
+        np.empty((_BUCKETS, cells), dtype=np.int32),
+        np.empty(cells, dtype=np.int64),
+        np.zeros(FIELD_META, dtype=np.int64),
+    )
+
+
+@numba.njit(cache=True, nogil=True)
+def field_open(
+    sources: np.ndarray,
+    directed: bool,
+    stop_cell: int,
+    slack: int,
+    dist: np.ndarray,
+    buckets: np.ndarray,
+    touched: np.ndarray,
+    meta: np.ndarray,
+) -> None:
+    """Start the chamfer geodesic field of ``sources`` (``[S]`` int64 flat cells at distance 0;
+    ``directed``, ``stop_cell``, ``slack``: :func:`geodesic`), to be grown on demand by
+    :func:`field_value`; forgets the previous field held in the same scratch.
+
+    The field grows as Dijkstra's algorithm with a bucket queue (Dial's): chamfer distances
+    are integers and a step adds at most :data:`DIAGONAL`, so the cells waiting to be settled
+    lie in ``_BUCKETS`` circular buckets, one per distance.
+
+    Args:
+        dist: ``[H * W]`` int32 tentative distances, :data:`FAR` where not reached yet (all of
+            it before the first call: :func:`field_scratch`).
+        buckets: ``[_BUCKETS, H * W]`` int32 the cells waiting at each distance (a cell enters
+            a bucket at most once per distance).
+        touched: ``[H * W]`` int64 the cells whose ``dist`` was set.
+        meta: ``[FIELD_META]`` int64: cells waiting, stop bound (:data:`FAR` until
+            ``stop_cell`` is settled), touched count, stop cell, slack, directed, the distance
+            being settled, then the size of each bucket.
+    """
+    for i in range(meta[2]):
+        dist[touched[i]] = FAR
+    meta[7:] = 0
+    count = 0
+    for s in sources:
+        if dist[s] != 0:
+            dist[s] = 0
+            touched[count] = s
+            count += 1
+            buckets[0, meta[7]] = s
+            meta[7] += 1
+    meta[0], meta[1], meta[2] = count, FAR, count
+    meta[3], meta[4], meta[5], meta[6] = stop_cell, slack, directed, 0
+
+
+@numba.njit(cache=True, nogil=True)
+def _field_grow(
+    belief: np.ndarray,
+    fits: np.ndarray,
+    until: int,
+    dist: np.ndarray,
+    buckets: np.ndarray,
+    touched: np.ndarray,
+    meta: np.ndarray,
+) -> None:
+    """Settle the field's cells in order of distance until the next distance is at least
+    ``until``, beyond the stop bound, or no cell waits (:func:`geodesic`)."""
+    height, width = belief.shape
+    waiting, bound, count, stop_cell, directed, d = (
+        meta[0],
+        meta[1],
+        meta[2],
+        meta[3],
+        meta[5],
+        meta[6],
+    )
+    while waiting > 0:
+        slot = d % _BUCKETS
+        if meta[7 + slot] == 0:
+            d += 1
+            continue
+        if d >= until or d > bound:
+            break
+        while meta[7 + slot] > 0:  # a step adds at least SIDE: this bucket only shrinks
+            meta[7 + slot] -= 1
+            waiting -= 1
+            cell = np.int64(buckets[slot, meta[7 + slot]])
+            if d != dist[cell]:
+                continue
+            if cell == stop_cell:
+                bound = 2 * d + meta[4]
+            r, c = cell // width, cell % width
+            open_from = fits[r, c] or d == 0 or not directed  # d == 0: a source
+            for dr in range(-1, 2):
+                for dc in range(-1, 2):
+                    if dr == 0 and dc == 0:
+                        continue
+                    rr, cc = r + dr, c + dc
+                    if rr < 0 or rr >= height or cc < 0 or cc >= width or belief[rr, cc] != FREE:
+                        continue
+                    if not open_from and fits[rr, cc]:
+                        continue
+                    if dr != 0 and dc != 0:
+                        if belief[r, cc] != FREE or belief[rr, c] != FREE:
+                            continue
+                        nd = d + DIAGONAL
+                    else:
+                        nd = d + SIDE
+                    nb = rr * width + cc
+                    if nd < dist[nb]:
+                        if dist[nb] == FAR:
+                            touched[count] = nb
+                            count += 1
+                        dist[nb] = nd
+                        to = 7 + nd % _BUCKETS
+                        buckets[nd % _BUCKETS, meta[to]] = nb
+                        meta[to] += 1
+                        waiting += 1
+        d += 1
+    meta[0], meta[1], meta[2], meta[6] = waiting, bound, count, d
+
+
+@numba.njit(cache=True, nogil=True)
+def field_value(
+    belief: np.ndarray,
+    fits: np.ndarray,
+    cell: int,
+    dist: np.ndarray,
+    heap: np.ndarray,
+    touched: np.ndarray,
+    meta: np.ndarray,
+) -> int:
+    """The field's distance at flat ``cell``, exactly as :func:`geodesic` gives it (fifths of a
+    cell; :data:`FAR` where not reached or beyond the stop bound), growing the field as far as
+    that needs: once the next cell to settle is no nearer than ``cell``, ``cell`` is final."""
+    while True:
+        d = dist[cell]
+        _field_grow(belief, fits, d, dist, heap, touched, meta)
+        if dist[cell] == d:
+            break
+    return dist[cell] if dist[cell] <= meta[1] else FAR
+
+
+@numba.njit(cache=True, nogil=True)
+def field_bound(
+    belief: np.ndarray,
+    fits: np.ndarray,
+    dist: np.ndarray,
+    heap: np.ndarray,
+    touched: np.ndarray,
+    meta: np.ndarray,
+) -> int:
+    """Settle the stop cell and return the stop bound ``2 d(stop cell) + slack`` (:data:`FAR`
+    when the stop cell is not reached): the bound of :func:`geodesic`, from then on in force."""
+    stop = meta[3]
+    d = field_value(belief, fits, stop, dist, heap, touched, meta)
+    if meta[1] == FAR and d < FAR:
+        meta[1] = 2 * d + meta[4]
+    return meta[1]
+
+
+@numba.njit(cache=True, nogil=True)
+def field_save(
+    dist: np.ndarray,
+    touched: np.ndarray,
+    meta: np.ndarray,
+    saved_cells: np.ndarray,
+    saved_dist: np.ndarray,
+    saved_meta: np.ndarray,
+) -> bool:
+    """Copy the field held in the scratch (:func:`field_open`) into ``saved_cells``,
+    ``saved_dist`` (``[C]`` int32: its reached cells and their distances) and ``saved_meta``
+    (``[FIELD_META]`` int64), for :func:`field_restore`; False (nothing saved) when it has
+    reached more than ``C`` cells."""
+    count = meta[2]
+    if count > saved_cells.shape[0]:
+        return False
+    for i in range(count):
+        saved_cells[i] = touched[i]
+        saved_dist[i] = dist[touched[i]]
+    saved_meta[:] = meta
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def field_restore(
+    stop_cell: int,
+    saved_cells: np.ndarray,
+    saved_dist: np.ndarray,
+    saved_meta: np.ndarray,
+    dist: np.ndarray,
+    buckets: np.ndarray,
+    touched: np.ndarray,
+    meta: np.ndarray,
+) -> None:
+    """Put a field saved by :func:`field_save` back into the scratch, as if just opened with
+    the same sources on the same map but stopped at ``stop_cell``: its settled cells stay
+    settled (their distances do not depend on the stop cell), the cells that were waiting
+    wait again, and the stop bound is unknown until :func:`field_bound`."""
+    for i in range(meta[2]):
+        dist[touched[i]] = FAR
+    count, level = saved_meta[2], saved_meta[6]
+    meta[7:] = 0
+    waiting = 0
+    for i in range(count):
+        cell, d = np.int64(saved_cells[i]), saved_dist[i]
+        touched[i] = cell
+        dist[cell] = d
+        if d >= level:  # not settled yet
+            slot = d % _BUCKETS
+            buckets[slot, meta[7 + slot]] = cell
+            meta[7 + slot] += 1
+            waiting += 1
+    meta[0], meta[1], meta[2], meta[3] = waiting, FAR, count, stop_cell
+    meta[4], meta[5], meta[6] = saved_meta[4], saved_meta[5], level
 
 
 @numba.njit(cache=True, nogil=True)
@@ -340,49 +673,13 @@ def geodesic(
     Returns:
         ``[H * W]`` int32, :data:`FAR` where not reached (and beyond the stop bound).
     """
-    height, width = belief.shape
-    dist = np.full(height * width, FAR, dtype=np.int32)
-    heap = np.empty(8 * height * width + sources.shape[0] + 1, dtype=np.int64)
-    size = 0
-    for s in sources:
-        if dist[s] != 0:
-            dist[s] = 0
-            size = _push(heap, size, s)
-    is_source = dist == 0
-    bound = FAR
-    while size > 0:
-        item, size = _pop(heap, size)
-        d = np.int32(item >> 32)
-        cell = item & 0xFFFFFFFF
-        if d != dist[cell]:
-            continue
-        if d > bound:
-            break
-        if cell == stop_cell:
-            bound = 2 * d + slack
-        r, c = cell // width, cell % width
-        open_from = fits[r, c] or is_source[cell] or not directed
-        for dr in range(-1, 2):
-            for dc in range(-1, 2):
-                if dr == 0 and dc == 0:
-                    continue
-                rr, cc = r + dr, c + dc
-                if rr < 0 or rr >= height or cc < 0 or cc >= width or belief[rr, cc] != FREE:
-                    continue
-                if not open_from and fits[rr, cc]:
-                    continue
-                if dr != 0 and dc != 0:
-                    if belief[r, cc] != FREE or belief[rr, c] != FREE:
-                        continue
-                    nd = d + DIAGONAL
-                else:
-                    nd = d + SIDE
-                nb = rr * width + cc
-                if nd < dist[nb]:
-                    dist[nb] = nd
-                    size = _push(heap, size, (np.int64(nd) << 32) | nb)
+    cells = belief.size
+    dist, buckets, touched, meta = field_scratch(cells)
+    field_open(sources, directed, stop_cell, slack, dist, buckets, touched, meta)
+    _field_grow(belief, fits, FAR + 1, dist, buckets, touched, meta)
+    bound = meta[1]
     if bound < FAR:
-        for i in range(height * width):
+        for i in range(cells):
             if dist[i] > bound:
                 dist[i] = FAR
     return dist
@@ -412,8 +709,10 @@ def cast_view(
     node_parent: np.ndarray,
     node_sector: np.ndarray,
     node_dist2: np.ndarray,
+    node_skip: np.ndarray,
+    node_rank: np.ndarray,
+    node_reach2: np.ndarray,
     view_range2: float,
-    passes: np.ndarray,
     out_u: np.ndarray,
     out_count: np.ndarray,
 ) -> int:
@@ -422,11 +721,12 @@ def cast_view(
     Sector ``s`` sees one when a beam of it reaches a cell of ``target`` (``[H, W]`` bool) over
     known free cells and continues into an ``UNKNOWN`` cell within ``sqrt(view_range2)`` cells of
     the robot cell: the env's laser reveals that cell from any pose in ``(r, c)`` whose field of
-    view covers ``s``.
+    view covers ``s``. The trie is walked depth first (:class:`SearchTables`), past the subtrees
+    that no beam enters and those wholly out of range.
 
     Args:
-        passes: ``[N]`` bool scratch (whether a beam passes each trie node).
-        out_u: ``[K]`` int64, written: for each seeing sector the flat unknown cell it reveals.
+        out_u: ``[K]`` int64, written: for each seeing sector the flat unknown cell it reveals
+            (the first in the laser's order, ``node_rank``).
         out_count: ``[K]`` int64, written: how many such unknown cells (trie nodes) each sector
             reveals.
 
@@ -436,23 +736,25 @@ def cast_view(
     height, width = belief.shape
     mask = 0
     out_count[:] = 0
-    for n in range(node_dr.shape[0]):
-        parent = node_parent[n]
-        passes[n] = False
-        if parent >= 0 and not passes[parent]:
-            continue
+    first = np.empty(out_u.shape[0], dtype=np.int64)
+    num = node_dr.shape[0]
+    n = 0
+    while n < num:
         rr, cc = r + node_dr[n], c + node_dc[n]
-        if rr < 0 or rr >= height or cc < 0 or cc >= width:
+        if node_reach2[n] > view_range2 or rr < 0 or rr >= height or cc < 0 or cc >= width:
+            n = node_skip[n]
             continue
         value = belief[rr, cc]
+        parent = node_parent[n]
         if value == UNKNOWN and parent >= 0 and node_dist2[n] <= view_range2:
             sector = node_sector[n]
             if target[r + node_dr[parent], c + node_dc[parent]]:
-                if not (mask >> sector) & 1:
+                if not (mask >> sector) & 1 or node_rank[n] < first[sector]:
                     mask |= 1 << sector
+                    first[sector] = node_rank[n]
                     out_u[sector] = rr * width + cc
                 out_count[sector] += 1
-        passes[n] = value == FREE
+        n = n + 1 if value == FREE else node_skip[n]
     return mask
 
 
@@ -464,8 +766,10 @@ def pose_search(
     belief: np.ndarray,
     fits: np.ndarray,
     target: np.ndarray,
-    target_dist: np.ndarray,
-    bound: int,
+    field_dist: np.ndarray,
+    field_buckets: np.ndarray,
+    field_touched: np.ndarray,
+    field_meta: np.ndarray,
     start_r: float,
     start_c: float,
     start_heading: int,
@@ -476,6 +780,9 @@ def pose_search(
     node_parent: np.ndarray,
     node_sector: np.ndarray,
     node_dist2: np.ndarray,
+    node_skip: np.ndarray,
+    node_rank: np.ndarray,
+    node_reach2: np.ndarray,
     view_mask: np.ndarray,
     view_range2: float,
     min_gain: int,
@@ -490,15 +797,16 @@ def pose_search(
     cast_mask: np.ndarray,
     cast_u: np.ndarray,
     cast_count: np.ndarray,
-    passes: np.ndarray,
+    heap: np.ndarray,
     stamp: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """A* over (cell, heading) from a pose to the nearest viewing pose of a target cell.
 
     Args:
         belief, fits: ``[H, W]`` (:func:`update_layers`); target: ``[H, W]`` bool target cells.
-        target_dist: ``[H * W]`` int32 :func:`geodesic` of the targets (undirected), computed up
-            to ``bound``.
+        field_*: the undirected geodesic field of the targets (:func:`field_open`, stopped at
+            the start cell, its bound settled by :func:`field_bound`), grown as the search
+            reads it.
         start_r, start_c: padded float32 position (pose + ``margin``); start_heading: index.
         view_range2: squared reach of a viewing pose's beams, cells^2 (:func:`cast_view`).
         min_gain: a viewing pose must reveal at least this many unknown cells (trie nodes)
@@ -510,6 +818,7 @@ def pose_search(
         cast_*: per-cell scratch of :func:`cast_view` (``cast_u``, ``cast_count`` are
             ``[H * W, K]``), valid where
             ``cast_stamp == stamp``. ``stamp`` must differ from every earlier call's.
+        heap: ``[3 max_expansions + 8]`` int64 scratch.
 
     Returns:
         ``[L]`` int8 actions (``FORWARD``, ``TURN_LEFT``, ``TURN_RIGHT``) of an optimal path (in
@@ -522,7 +831,7 @@ def pose_search(
     num = substeps.shape[0]
     last = substeps.shape[1] - 1
     limit = 1 << _KEY_BITS
-    heap = np.empty(3 * max_expansions + 8, dtype=np.int64)
+    bound = field_meta[1]
     sr = np.int64(np.floor(np.float32(start_r))) - margin
     sc = np.int64(np.floor(np.float32(start_c))) - margin
     start = (sr * width + sc) * num + start_heading
@@ -531,7 +840,10 @@ def pose_search(
     scratch_parent[start] = -1
     scratch_pos[start, 0] = np.float32(start_r)
     scratch_pos[start, 1] = np.float32(start_c)
-    h0 = heuristic_steps(target_dist[sr * width + sc], bound, offset, reach)
+    d0 = field_value(
+        belief, fits, sr * width + sc, field_dist, field_buckets, field_touched, field_meta
+    )
+    h0 = heuristic_steps(d0, bound, offset, reach)
     size = _push(heap, 0, ((np.int64(h0 * 1000) << 10 | 1023) << _KEY_BITS) | start)
     cast_reach = (offset + 1.0) * SIDE
     expansions = 0
@@ -546,7 +858,10 @@ def pose_search(
         expansions += 1
         cell = state // num
         heading = state % num
-        if target_dist[cell] <= cast_reach:
+        if (
+            field_value(belief, fits, cell, field_dist, field_buckets, field_touched, field_meta)
+            <= cast_reach
+        ):
             if cast_stamp[cell] != stamp:
                 cast_stamp[cell] = stamp
                 cast_mask[cell] = cast_view(
@@ -559,8 +874,10 @@ def pose_search(
                     node_parent,
                     node_sector,
                     node_dist2,
+                    node_skip,
+                    node_rank,
+                    node_reach2,
                     view_range2,
-                    passes,
                     cast_u[cell],
                     cast_count[cell],
                 )
@@ -599,7 +916,10 @@ def pose_search(
             scratch_parent[nxt] = state * 4 + action
             scratch_pos[nxt, 0] = nr
             scratch_pos[nxt, 1] = nc
-            f = ng + heuristic_steps(target_dist[cr * width + cc], bound, offset, reach)
+            d = field_value(
+                belief, fits, cr * width + cc, field_dist, field_buckets, field_touched, field_meta
+            )
+            f = ng + heuristic_steps(d, bound, offset, reach)
             entry = ((np.int64(f * 1000) << 10) | (1023 - ng)) << _KEY_BITS
             size = _push(heap, size, entry | nxt)
             if size >= heap.shape[0] - 3:
