@@ -30,6 +30,12 @@ non-frame channels.
 Incremental use: the frontier and traversable blocks of each row (:func:`field_blocks`) can be
 kept between steps and refreshed only around the robot (:func:`refresh_field_blocks`), which
 costs about as much as the wavefront itself.
+
+These batched torch kernels are the reference and the CUDA path; on CPU,
+:class:`~explore.sim.field_state.FrontierField` runs the per-robot numba kernels of
+:mod:`explore.sim.field_kernels` instead, with identical results (the wavefront's
+sweep-by-sweep semantics included), and holds the per-row state as a
+:class:`~explore.sim.field_state.FieldState`.
 """
 
 import math
@@ -99,13 +105,9 @@ def refresh_field_blocks(
         frontier, traversable: ``[N, h, w]`` bool blocks of the beliefs before the step.
     """
     offsets = disc_offsets(params.robot_radius_cells)
-    reach = int(abs(offsets).max())
-    halo = reach
-    radius = radius_cells + reach
-    span = (2 * radius + block - 1) // block + 1  # blocks a side
+    halo = int(abs(offsets).max())
+    first, span = refresh_window(pose, params, block, radius_cells)
     side = span * block
-    cell = cell_of(pose[:, :2])
-    first = torch.div(cell - radius, block, rounding_mode="floor")  # [N, 2] first block
     inner, frontier_cells = window_frontier(belief, first * block, (side, side))
     cells = gather_windows(belief, first * block - halo, (side + 2 * halo, side + 2 * halo))
     near_wall = dilate(cells == OCCUPIED, offsets)[:, halo : halo + side, halo : halo + side]
@@ -122,6 +124,17 @@ def refresh_field_blocks(
     traversable.index_put_(index, new_traversable[keep])
 
 
+def refresh_window(
+    pose: torch.Tensor, params: SimParams, block: int, radius_cells: int
+) -> tuple[torch.Tensor, int]:
+    """The square of blocks :func:`refresh_field_blocks` recomputes around each pose ``[N, 3]``:
+    ``[N, 2]`` int64 first block (row, col; may lie off the grid) and its side in blocks."""
+    radius = radius_cells + int(abs(disc_offsets(params.robot_radius_cells)).max())
+    span = (2 * radius + block - 1) // block + 1
+    first = torch.div(cell_of(pose[:, :2]) - radius, block, rounding_mode="floor")
+    return first, span
+
+
 def field_distances(
     frontier: torch.Tensor, traversable: torch.Tensor, pose: torch.Tensor, block: int, extra: int
 ) -> torch.Tensor:
@@ -136,7 +149,7 @@ def field_distances(
         ``[N, h, w]`` float32, ``inf`` where unreached.
     """
     num = frontier.shape[0]
-    robot_block = _block_of(pose, frontier.shape[1:], block)
+    robot_block = block_of(pose, frontier.shape[1:], block)
     at_robot = torch.zeros_like(frontier)
     at_robot[torch.arange(num, device=frontier.device), robot_block[:, 0], robot_block[:, 1]] = 1
     return wavefront(frontier, traversable, stop_at=_grow(at_robot), extra_sweeps=extra)
@@ -146,7 +159,7 @@ def distance_at(distance: torch.Tensor, pose: torch.Tensor, block: int) -> torch
     """``[N]`` path length in blocks from each pose ``[N, 3]`` over ``distance`` ``[N, h, w]``
     (:func:`field_distances`): its block's, or one step more than its nearest neighbour's when
     the block itself is not traversable (a robot close to a wall)."""
-    robot_block = _block_of(pose, distance.shape[1:], block)
+    robot_block = block_of(pose, distance.shape[1:], block)
     rows = torch.arange(distance.shape[0], device=distance.device)
     return relax(distance)[rows, robot_block[:, 0], robot_block[:, 1]]
 
@@ -179,16 +192,14 @@ def field_image(
     code = torch.zeros_like(distance, dtype=torch.uint8)
     code[torch.isfinite(distance)] = FIELD_REACHABLE
     code[distance < d0[:, None, None]] = FIELD_CLOSER
-    reach = params.crop_cells / 2 * params.crop_scale * math.sqrt(2)
-    path = descent_path(distance, pose, block, math.ceil(reach / block))
+    path = descent_path(distance, pose, block, path_moves(params, block))
     on_way = torch.isfinite(d0)  # rows with a reachable frontier
     flat_code = code.view(num, -1)
     flat_code[on_way] = flat_code[on_way].scatter(1, path[on_way], FIELD_PATH)
     code[frontier] = FIELD_FRONTIER
     # each crop pixel's map cell, then its block; cells off the map read 0
     cell = cell_of(pose[:, :2])
-    heading = torch.round(pose[:, 2] / params.turn_rad).to(torch.int64) % params.num_headings
-    offsets = crop_offsets(params, device).index_select(0, heading)  # [N, C, C, 2]
+    offsets = crop_offsets(params, device).index_select(0, heading_index(pose, params))
     cells = cell[:, None, None, :] + offsets
     inside = (cells >= 0).all(-1) & (cells[..., 0] < height) & (cells[..., 1] < width)
     flat = (cells[..., 0] // block) * blocks_w + cells[..., 1] // block
@@ -220,7 +231,7 @@ def descent_path(
     moves = torch.tensor(
         [-side - 1, -side, -side + 1, -1, 1, side - 1, side, side + 1], device=device
     )
-    block_rc = _block_of(pose, (height, width), block)
+    block_rc = block_of(pose, (height, width), block)
     at = (block_rc[:, 0] + 1) * side + block_rc[:, 1] + 1  # flat index into the padded grid
     value = distance_at(distance, pose, block)
     path = [at]
@@ -236,6 +247,18 @@ def descent_path(
         path.append(at)
     flat = torch.stack(path, dim=1)
     return (flat // side - 1) * width + flat % side - 1
+
+
+def path_moves(params: SimParams, block: int) -> int:
+    """Moves of the way :func:`field_image` draws: enough to leave the crop."""
+    reach = params.crop_cells / 2 * params.crop_scale * math.sqrt(2)
+    return math.ceil(reach / block)
+
+
+def heading_index(pose: torch.Tensor, params: SimParams) -> torch.Tensor:
+    """``[N]`` int64 index of the heading step nearest each pose's heading (``pose`` ``[N, 3]``),
+    the crop orientation of :func:`explore.sim.egocentric.crop_offsets`."""
+    return torch.round(pose[:, 2] / params.turn_rad).to(torch.int64) % params.num_headings
 
 
 def sweeps_after_robot(params: SimParams, block: int) -> int:
@@ -259,7 +282,7 @@ def frontier_field(
     return field_image(distance, frontier, pose, tuple(belief.shape[1:]), params, block)
 
 
-def _block_of(pose: torch.Tensor, blocks_shape: tuple[int, int], block: int) -> torch.Tensor:
+def block_of(pose: torch.Tensor, blocks_shape: tuple[int, int], block: int) -> torch.Tensor:
     """``[N, 2]`` int64 block of each pose ``[N, 3]``, clamped onto the block grid."""
     last = torch.tensor([blocks_shape[0] - 1, blocks_shape[1] - 1], device=pose.device)
     return torch.minimum((cell_of(pose[:, :2]) // block).clamp_min(0), last)

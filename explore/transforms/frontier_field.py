@@ -4,11 +4,15 @@ The image and how it is computed are those of :mod:`explore.sim.frontier_field` 
 codes ``FIELD_REACHABLE`` ... ``FIELD_FRONTIER`` included); this module is the TorchRL class
 over those kernels, which also rewards progress along the field.
 
-Incremental state: with ``update_radius_cells`` set, the frontier and traversable blocks of
-each row are kept between steps (registered buffers) and refreshed only around the robot
-(:func:`~explore.sim.frontier_field.refresh_field_blocks`), which makes the transform about as
-cheap as the wavefront itself; ``None`` recomputes them from the whole belief. ``forward``
-(bare tensordicts, replay pipelines) is always stateless.
+State: the field of each row's last observation is a
+:class:`~explore.sim.field_state.FieldState` (frontier and traversable blocks, geodesic
+distances to the nearest frontier, the robot's own), kept as registered buffers and read as
+:attr:`FrontierFieldTransform.field_state`; a
+:class:`~explore.sim.field_state.FrontierField` updates it. With ``update_radius_cells`` set,
+the blocks are refreshed only around the robot after a step; ``None`` recomputes them from the
+whole belief. ``forward`` (bare tensordicts, replay pipelines) is always stateless. On CPU the
+update runs the numba kernels of :mod:`explore.sim.field_kernels` when numba imports
+(``kernel="auto"``), with the same images and rewards as the torch kernels.
 """
 
 from collections.abc import Sequence
@@ -18,15 +22,8 @@ from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite
 
 from explore.contract import BELIEF_KEY, FRONTIER_FIELD_KEY, FRONTIER_PROGRESS_KEY, POSE_KEY
-from explore.sim.frontier_field import (
-    FIELD_FRONTIER,
-    distance_at,
-    field_blocks,
-    field_distances,
-    field_image,
-    refresh_field_blocks,
-    sweeps_after_robot,
-)
+from explore.sim.field_state import FieldState, FrontierField
+from explore.sim.frontier_field import FIELD_FRONTIER
 from explore.sim.params import SimParams
 from explore.transforms.common import BeliefImageTransform, BeliefPose
 
@@ -61,6 +58,9 @@ class FrontierFieldTransform(BeliefImageTransform):
         in_keys: ``(belief_key, pose_key)``; the reward is the env's ``"reward"``.
         out_key: where the image goes.
         progress_key: where the progress goes (only with ``progress_coef > 0``).
+        kernel: ``"auto"`` (default: numba on CPU when it imports, else torch), ``"torch"``
+            (the reference) or ``"numba"`` (CPU only); see
+            :class:`~explore.sim.field_state.FrontierField`.
 
     Examples:
         >>> import torch
@@ -76,7 +76,8 @@ class FrontierFieldTransform(BeliefImageTransform):
         >>> transform = FrontierFieldTransform(SimParams(), block=4)
         >>> transform  # doctest: +NORMALIZE_WHITESPACE
         FrontierFieldTransform(block=4, min_frontier_cells=2, update_radius_cells=None,
-            progress_coef=0.0, in_keys=['belief', 'pose'], out_keys=['frontier_field'])
+            progress_coef=0.0, kernel='auto', in_keys=['belief', 'pose'],
+            out_keys=['frontier_field'])
         >>> image = transform(td)["frontier_field"]
         >>> image.shape, image.dtype
         (torch.Size([2, 1, 64, 64]), torch.uint8)
@@ -86,8 +87,15 @@ class FrontierFieldTransform(BeliefImageTransform):
         True
     """
 
-    _BLOCKS = ("_frontier_blocks", "_traversable_blocks")
-    """The state buffers of :func:`~explore.sim.frontier_field.field_blocks`."""
+    _STATE = (
+        "_frontier_blocks",
+        "_traversable_blocks",
+        "_last_distance",
+        "_last_robot_distance",
+        "_seen_belief",
+    )
+    """The buffers holding :attr:`field_state`, in the order of the fields of
+    :class:`~explore.sim.field_state.FieldState`."""
 
     def __init__(
         self,
@@ -99,6 +107,7 @@ class FrontierFieldTransform(BeliefImageTransform):
         in_keys: Sequence = (BELIEF_KEY, POSE_KEY),
         out_key: str = FRONTIER_FIELD_KEY,
         progress_key: str = FRONTIER_PROGRESS_KEY,
+        kernel: str = "auto",
     ) -> None:
         if block < 1 or block > 15:
             raise ValueError(f"block must be in [1, 15] cells, got {block}")
@@ -118,13 +127,14 @@ class FrontierFieldTransform(BeliefImageTransform):
         self.min_frontier_cells = min_frontier_cells
         self.update_radius_cells = update_radius_cells
         self.progress_coef = progress_coef
-        # per row: frontier and traversable blocks [N, h, w] bool (field_blocks); the field of
-        # the last observation, distances [N, h, w] float32 and the robot's own d_t(p_t) [N]
+        self.kernel = kernel
+        self._field = FrontierField(params, block, min_frontier_cells, update_radius_cells, kernel)
         self._frontier_blocks: torch.Tensor | None
         self._traversable_blocks: torch.Tensor | None
         self._last_distance: torch.Tensor | None
         self._last_robot_distance: torch.Tensor | None
-        self._register_state(*self._BLOCKS, "_last_distance", "_last_robot_distance")
+        self._seen_belief: torch.Tensor | None
+        self._register_state(*self._STATE)
 
     def _settings(self) -> dict:
         return {
@@ -132,36 +142,40 @@ class FrontierFieldTransform(BeliefImageTransform):
             "min_frontier_cells": self.min_frontier_cells,
             "update_radius_cells": self.update_radius_cells,
             "progress_coef": self.progress_coef,
+            "kernel": self.kernel,
         }
 
-    def _full(self, belief: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        return field_blocks(belief, self.params, self.block, self.min_frontier_cells)
+    @property
+    def field_state(self) -> FieldState | None:
+        """The field of every row's last observation in the env loop (None before the first
+        reset): read it, e.g. ``field_state.distance`` for the geodesic distances (see
+        :mod:`explore.sim.field_state`), never write into it; the next step updates it in
+        place."""
+        if self._frontier_blocks is None:
+            return None
+        return FieldState(*(getattr(self, name) for name in self._STATE))
 
-    def _update_blocks(
+    def _update(
         self, belief: torch.Tensor, pose: torch.Tensor, mode: str, rows: torch.Tensor | None
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """The blocks of ``belief`` ``[N, H, W]``: from scratch, or from the kept ones."""
-        if mode == "stateless" or self.update_radius_cells is None:
-            return self._full(belief)
-        if mode == "reset" or not self._state_fits(belief, self._BLOCKS[0]):
-            self._reset_state(self._BLOCKS, self._full, belief, rows)
+    ) -> FieldState:
+        """The field of ``belief`` ``[N, H, W]`` and ``pose`` ``[N, 3]``: from scratch
+        (``"stateless"``), or from the kept one, which it replaces."""
+        if mode == "stateless":
+            return self._field.reset(belief, pose)
+        kept = self.field_state if self._state_fits(belief, self._STATE[0]) else None
+        if mode == "step" and kept is not None:
+            state = self._field.step(kept, belief, pose)
         else:
-            refresh_field_blocks(
-                belief,
-                pose,
-                self._frontier_blocks,
-                self._traversable_blocks,
-                self.params,
-                self.block,
-                self.min_frontier_cells,
-                self.update_radius_cells,
-            )
-        return self._frontier_blocks, self._traversable_blocks
+            state = self._field.reset(belief, pose, kept, rows)
+        for name, value in zip(self._STATE, state, strict=True):
+            setattr(self, name, value)
+        self._state_shape = tuple(belief.shape)
+        return state
 
     def _progress(self, pose: torch.Tensor) -> torch.Tensor:
-        """``[N]`` metres the last step shortened the way, on the previous field."""
-        distance, before = self._last_distance, self._last_robot_distance
-        after = distance_at(distance, pose, self.block)
+        """``[N]`` metres the last step shortened the way, on the kept (previous) field."""
+        kept = self.field_state
+        before, after = kept.robot_distance, self._field.distance_at(kept, pose)
         step = self.params.forward_m
         progress = ((before - after) * self.block * self.params.cell_size_m).clamp(-step, step)
         progress = torch.where(torch.isfinite(after), progress, -step)
@@ -177,22 +191,15 @@ class FrontierFieldTransform(BeliefImageTransform):
         """Write the image (and on a step the progress reward) into ``tensordict``; ``mode``
         is ``"stateless"``, ``"reset"`` (of the ``rows``) or ``"step"``."""
         flat_belief, flat_pose, batch_shape = inputs.belief, inputs.pose, inputs.batch_shape
-        frontier, traversable = self._update_blocks(flat_belief, flat_pose, mode, rows)
-        extra = sweeps_after_robot(self.params, self.block)
-        distance = field_distances(frontier, traversable, flat_pose, self.block, extra)
         if self.progress_coef > 0 and mode != "stateless":
             progress = torch.zeros(flat_pose.shape[0], device=flat_pose.device)
-            if mode == "step" and self._last_distance is not None:
+            if mode == "step" and self._state_fits(flat_belief, self._STATE[0]):
                 progress = self._progress(flat_pose)
                 reward = tensordict.get("reward")
                 tensordict.set("reward", reward + self.progress_coef * progress.view_as(reward))
             tensordict.set(self.out_keys[1], progress.view(*batch_shape, 1))
-        if mode != "stateless":
-            self._last_distance = distance
-            self._last_robot_distance = distance_at(distance, flat_pose, self.block)
-        image = field_image(
-            distance, frontier, flat_pose, tuple(flat_belief.shape[-2:]), self.params, self.block
-        )
+        state = self._update(flat_belief, flat_pose, mode, rows)
+        image = self._field.image(state, flat_pose, tuple(flat_belief.shape[-2:]))
         tensordict.set(self.out_keys[0], image.view(*batch_shape, *image.shape[1:]))
         return tensordict
 
