@@ -20,6 +20,7 @@ statistics and refreshes only a window around each robot after a step.
 
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -27,6 +28,9 @@ from torch import nn
 from explore.sim.frontier import check_connectivity, frontier_mask, window_frontier
 from explore.sim.word_window import (
     WordWindowCache,
+    check_kernel,
+    numba_serves,
+    transform_kernels,
     word_block_stats,
     word_window,
     word_window_applies,
@@ -220,6 +224,8 @@ class FrontierTracker(nn.Module):
         update_radius_cells: half-side of the square refreshed around the robot, or None.
         word_windows: the env step's shared :class:`~explore.sim.word_window.WordWindowCache`
             (8-cell blocks read their cells from its window); None computes the window alone.
+        kernel: :data:`~explore.sim.word_window.KERNELS`: what refreshes 8-cell blocks and
+            finds the closest cluster (:meth:`closest`); the results are the same.
     """
 
     def __init__(
@@ -228,9 +234,11 @@ class FrontierTracker(nn.Module):
         connectivity: int = 4,
         update_radius_cells: int | None = None,
         word_windows: WordWindowCache | None = None,
+        kernel: str = "auto",
     ) -> None:
         super().__init__()
         check_connectivity(connectivity)
+        check_kernel(kernel)
         if block < 1:
             raise ValueError(f"block must be >= 1, got {block}")
         if update_radius_cells is not None and update_radius_cells < 0:
@@ -239,13 +247,14 @@ class FrontierTracker(nn.Module):
         self.connectivity = connectivity
         self.update_radius_cells = update_radius_cells
         self.word_windows = word_windows
+        self.kernel = kernel
         self.stats: torch.Tensor | None
         self.register_buffer("stats", None)
 
     def extra_repr(self) -> str:
         return (
             f"block={self.block}, connectivity={self.connectivity}, "
-            f"update_radius_cells={self.update_radius_cells}"
+            f"update_radius_cells={self.update_radius_cells}, kernel={self.kernel!r}"
         )
 
     def _full(self, belief: torch.Tensor) -> torch.Tensor:
@@ -285,18 +294,7 @@ class FrontierTracker(nn.Module):
         num, rows_b, cols_b, _ = self.stats.shape
         block = self.block
         if block == 8 and word_window_applies(belief, radius + 8):
-            cell = torch.floor(position).to(torch.int64)
-            window = word_window(
-                belief, cell, radius + 8, self.connectivity, self.word_windows, source
-            )
-            limit = torch.tensor([rows_b - 1, cols_b - 1], device=belief.device)
-            first = torch.div(cell - radius, 8, rounding_mode="floor").clamp(min=0)
-            last = torch.minimum(torch.div(cell + radius, 8, rounding_mode="floor"), limit)
-            span = min(max(rows_b, cols_b), 2 * radius // 8 + 2)
-            stats, blocks = word_block_stats(window, first, last, span, belief.shape[1])
-            base = torch.arange(num, device=belief.device)[:, None, None] * rows_b
-            index = (base + blocks[:, 0, :, None]) * cols_b + blocks[:, 1, None, :]
-            self.stats.view(-1, 3).index_copy_(0, index.view(-1), stats.view(-1, 3))
+            self._update_words(belief, position, source)
             return
         span = (min(rows_b, 2 * radius // block + 2), min(cols_b, 2 * radius // block + 2))
         cell = torch.floor(position).to(torch.int64)
@@ -314,6 +312,59 @@ class FrontierTracker(nn.Module):
         base = torch.arange(num, device=device)[:, None, None] * rows_b + block_rows[:, :, None]
         index = base * cols_b + block_cols[:, None, :]
         self.stats.view(-1, 3).index_copy_(0, index.view(-1), stats.view(-1, 3))
+
+    def _update_words(
+        self, belief: torch.Tensor, position: torch.Tensor, source: torch.Tensor | None
+    ) -> None:
+        """:meth:`update` of 8-cell blocks, read from a
+        :func:`~explore.sim.word_window.word_window` of the cells around each robot."""
+        radius = self.update_radius_cells
+        num, rows_b, cols_b, _ = self.stats.shape
+        cell = torch.floor(position).to(torch.int64)
+        window = word_window(
+            belief, cell, radius + 8, self.connectivity, self.word_windows, source, self.kernel
+        )
+        span = min(max(rows_b, cols_b), 2 * radius // 8 + 2)
+        if numba_serves(self.kernel, belief.device):
+            transform_kernels.refresh_block_stats(
+                window.codes.numpy().view(np.uint64),
+                window.row0.numpy(),
+                window.col0.numpy(),
+                cell.numpy(),
+                radius,
+                belief.shape[1],
+                span,
+                self.stats.numpy(),
+            )
+            return
+        limit = torch.tensor([rows_b - 1, cols_b - 1], device=belief.device)
+        first = torch.div(cell - radius, 8, rounding_mode="floor").clamp(min=0)
+        last = torch.minimum(torch.div(cell + radius, 8, rounding_mode="floor"), limit)
+        stats, blocks = word_block_stats(window, first, last, span, belief.shape[1])
+        base = torch.arange(num, device=belief.device)[:, None, None] * rows_b
+        index = (base + blocks[:, 0, :, None]) * cols_b + blocks[:, 1, None, :]
+        self.stats.view(-1, 3).index_copy_(0, index.view(-1), stats.view(-1, 3))
+
+    def closest(
+        self, position: torch.Tensor, min_size: int = 1
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """:func:`closest_cluster` of :meth:`clusters` ``(min_size)`` to ``[N, 2]`` float32
+        positions (cells): centres ``[N, 2]`` float32 and found ``[N]`` bool."""
+        if self.stats is None:
+            raise RuntimeError("FrontierTracker.closest called before reset or update")
+        if not numba_serves(self.kernel, self.stats.device):
+            return closest_cluster(self.clusters(min_size), position)
+        num = self.stats.shape[0]
+        goal = torch.empty(num, 2, dtype=torch.float32)
+        found = torch.empty(num, dtype=torch.bool)
+        transform_kernels.closest_cluster_centres(
+            self.stats.contiguous().numpy(),
+            position.to(torch.float32).contiguous().numpy(),
+            min_size,
+            goal.numpy(),
+            found.numpy(),
+        )
+        return goal, found
 
     def clusters(self, min_size: int = 1) -> FrontierClusters:
         """Clusters of the tracked beliefs (batch ``[N]``)."""

@@ -7,15 +7,31 @@ is column ``8 w + k``). :func:`word_window` codes every cell of a window around 
 from it. The incremental global map (:class:`~explore.transforms.GlobalMapTransform`) and the
 frontier tracker (:class:`~explore.sim.clusters.FrontierTracker`) both read the window of one
 step; a :class:`WordWindowCache` lets them share it.
+
+Kernels: the window, and the per-step work of those transforms that reads it, has a compiled
+CPU version in :mod:`explore.sim.transform_kernels` (numba), bit-identical to the torch code
+here, which stays the reference and the CUDA path. Each user takes a ``kernel`` argument
+(:data:`KERNELS`; :func:`numba_serves` says which one runs).
 """
 
 import sys
 import weakref
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 
 from explore.contract import FREE, OCCUPIED, UNKNOWN
+
+try:  # the compiled kernels are optional: without numba everything runs the torch code
+    from explore.sim import transform_kernels
+except ImportError:
+    transform_kernels = None
+
+KERNELS = ("auto", "torch", "numba")
+"""``kernel=`` choices: ``"torch"`` the batched torch code (any device; the reference),
+``"numba"`` the compiled CPU kernels of :mod:`explore.sim.transform_kernels` (CPU tensors only),
+``"auto"`` numba on CPU when it imports, else torch."""
 
 _LANES = 0x0101010101010101
 _LOW7 = 0x7F7F7F7F7F7F7F7F
@@ -64,6 +80,28 @@ class WordWindow:
     reach: int
 
 
+def check_kernel(kernel: str) -> None:
+    """ValueError unless ``kernel`` is one of :data:`KERNELS`; ImportError for ``"numba"``
+    without numba."""
+    if kernel not in KERNELS:
+        raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
+    if kernel == "numba" and transform_kernels is None:
+        raise ImportError("kernel='numba' needs numba (pip install numba)")
+
+
+def numba_serves(kernel: str, device: torch.device) -> bool:
+    """Whether the numba kernels run for tensors on ``device`` under ``kernel`` (checked
+    with :func:`check_kernel`); ValueError for ``"numba"`` off the CPU."""
+    check_kernel(kernel)
+    if kernel == "torch":
+        return False
+    if device.type != "cpu":
+        if kernel == "numba":
+            raise ValueError(f"kernel='numba' runs on CPU only, not on {device}")
+        return False
+    return transform_kernels is not None
+
+
 def word_window_applies(belief: torch.Tensor, reach: int) -> bool:
     """Whether :func:`word_window` can serve ``[N, H, W]`` uint8 beliefs for this reach."""
     height, width = belief.shape[-2:]
@@ -76,12 +114,47 @@ def word_window_applies(belief: torch.Tensor, reach: int) -> bool:
     )
 
 
+def _window_shape(reach: int) -> tuple[int, int]:
+    """Rows and int64 words of the window of this reach."""
+    return 2 * reach + 3, -(-(2 * reach + 10) // 8)
+
+
 def _word_window(
+    belief: torch.Tensor, cell: torch.Tensor, reach: int, connectivity: int, kernel: str = "auto"
+) -> WordWindow:
+    """:func:`word_window` without the cache, by the kernel ``kernel`` picks."""
+    if numba_serves(kernel, belief.device):
+        return _numba_word_window(belief, cell, reach, connectivity)
+    return _torch_word_window(belief, cell, reach, connectivity)
+
+
+def _numba_word_window(
     belief: torch.Tensor, cell: torch.Tensor, reach: int, connectivity: int
 ) -> WordWindow:
+    """The window by :func:`~explore.sim.transform_kernels.word_window_codes` (CPU)."""
+    num = belief.shape[0]
+    codes = torch.empty(num, *_window_shape(reach), dtype=torch.int64)
+    row0 = torch.empty(num, dtype=torch.int64)
+    col0 = torch.empty(num, dtype=torch.int64)
+    transform_kernels.word_window_codes(
+        belief.view(torch.int64).numpy().view(np.uint64),
+        cell.numpy(),
+        reach,
+        connectivity,
+        row0.numpy(),
+        col0.numpy(),
+        codes.numpy().view(np.uint64),
+    )
+    return WordWindow(codes, row0, col0, reach)
+
+
+def _torch_word_window(
+    belief: torch.Tensor, cell: torch.Tensor, reach: int, connectivity: int
+) -> WordWindow:
+    """The window by batched int64 tensor operations (any device; the reference)."""
     num, height, width = belief.shape
     device = belief.device
-    rows, words = 2 * reach + 3, -(-(2 * reach + 10) // 8)
+    rows, words = _window_shape(reach)
     row0 = (cell[:, 0] - reach - 1).clamp(0, height - rows)
     word0 = torch.div(cell[:, 1] - reach - 1, 8, rounding_mode="floor").clamp(0, width // 8 - words)
     flat = belief.view(torch.int64)  # [N, H, W / 8]
@@ -130,7 +203,8 @@ class WordWindowCache:
     and hands it to both, so the window is computed once per step. A result is reused only
     for the same ``source`` tensor (by identity and version: an in-place write to the belief
     invalidates it), robot cells, reach, connectivity, shape and device; anything else
-    recomputes it and replaces the kept one.
+    recomputes it and replaces the kept one. The kernel is not part of the key: both give
+    the same window.
     """
 
     def __init__(self) -> None:
@@ -146,12 +220,14 @@ class WordWindowCache:
         reach: int,
         connectivity: int = 4,
         source: torch.Tensor | None = None,
+        kernel: str = "auto",
     ) -> WordWindow:
         """:func:`word_window` of these arguments, computed at most once per step.
 
         Args:
             source: the belief tensor as the tensordict holds it (``belief`` may be a
                 flattened view of it; default ``belief``): what identifies the step.
+            kernel: what computes a window that is not kept (:data:`KERNELS`).
         """
         source = belief if source is None else source
         key = (reach, connectivity, source._version, tuple(belief.shape), belief.device)
@@ -162,7 +238,7 @@ class WordWindowCache:
             and torch.equal(self._cell, cell)
         ):
             return self._window
-        window = _word_window(belief, cell, reach, connectivity)
+        window = _word_window(belief, cell, reach, connectivity, kernel)
         self._source, self._key = weakref.ref(source), key
         self._cell, self._window = cell.clone(), window
         return window
@@ -182,6 +258,7 @@ def word_window(
     connectivity: int = 4,
     cache: WordWindowCache | None = None,
     source: torch.Tensor | None = None,
+    kernel: str = "auto",
 ) -> WordWindow:
     """Cell codes (free, occupied, frontier) around each robot, exact within ``reach``.
 
@@ -194,10 +271,11 @@ def word_window(
         connectivity: 4 or 8, the frontier test's neighbourhood.
         cache: the env step's shared :class:`WordWindowCache`, or None to compute it here.
         source: the key of ``cache`` (see :meth:`WordWindowCache.get`; default ``belief``).
+        kernel: :data:`KERNELS`; both give the same window.
     """
     if cache is None:
-        return _word_window(belief, cell, reach, connectivity)
-    return cache.get(belief, cell, reach, connectivity, source)
+        return _word_window(belief, cell, reach, connectivity, kernel)
+    return cache.get(belief, cell, reach, connectivity, source, kernel)
 
 
 def word_block_stats(

@@ -43,16 +43,21 @@ from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite
 
 from explore.contract import APF_REWARD_KEY, BELIEF_KEY, OCCUPIED, POSE_KEY
-from explore.sim.clusters import FrontierTracker, closest_cluster
+from explore.sim.clusters import FrontierTracker
 from explore.sim.frontier import gather_cells
 from explore.sim.motion import candidate_poses
 from explore.sim.params import SimParams
-from explore.sim.word_window import WordWindowCache
+from explore.sim.word_window import (
+    WordWindowCache,
+    check_kernel,
+    numba_serves,
+    transform_kernels,
+)
 from explore.transforms.common import BeliefTransform
 
 
 def nearest_obstacle_dist2(
-    belief: torch.Tensor, points: torch.Tensor, radius_cells: float
+    belief: torch.Tensor, points: torch.Tensor, radius_cells: float, kernel: str = "auto"
 ) -> torch.Tensor:
     """Squared distance from points to the nearest ``OCCUPIED`` cell centre, capped.
 
@@ -63,10 +68,20 @@ def nearest_obstacle_dist2(
         belief: ``[N, H, W]`` uint8.
         points: ``[N, P, 2]`` float ``(row, col)`` in cells.
         radius_cells: search radius; the result is at most ``radius_cells ** 2``.
+        kernel: :data:`~explore.sim.word_window.KERNELS` (the same result).
 
     Returns:
         ``[N, P]`` float32 squared distances in cells^2.
     """
+    if numba_serves(kernel, belief.device):
+        out = torch.empty(points.shape[:2], dtype=torch.float32)
+        transform_kernels.nearest_obstacle_dist2(
+            belief.numpy(),
+            points.to(torch.float32).contiguous().numpy(),
+            radius_cells,
+            out.numpy(),
+        )
+        return out
     num, count = points.shape[:2]
     device = belief.device
     flat = points.reshape(-1, 2).to(torch.float32)
@@ -111,6 +126,9 @@ class APFRewardTransform(BeliefTransform):
         word_windows: the env step's shared
             :class:`~explore.sim.word_window.WordWindowCache` (for the tracker's 8-cell
             blocks); None (default) computes the window alone.
+        kernel: :data:`~explore.sim.word_window.KERNELS`: what refreshes the frontier blocks
+            and finds the goal and obstacle distances (``"auto"``: the numba kernels of
+            :mod:`explore.sim.transform_kernels` on CPU); the reward is the same.
 
     Examples:
         >>> import torch
@@ -133,7 +151,7 @@ class APFRewardTransform(BeliefTransform):
         >>> transform  # doctest: +NORMALIZE_WHITESPACE
         APFRewardTransform(theta=1.0, beta=1.0, xi=0.1, lambda_=0.5, cell_size_m=0.0625,
             min_cluster_size=8, cluster_block=8, obstacle_radius_m=1.0,
-            update_radius_cells=None, connectivity=4,
+            update_radius_cells=None, connectivity=4, kernel='auto',
             in_keys=['belief', 'pose', 'action', 'reward'], out_keys=['reward', 'apf_reward'])
         >>> r_e = transform(td)["next", "apf_reward"]
         >>> r_e.shape, bool(((r_e >= 0) & (r_e <= 1)).all())
@@ -159,7 +177,9 @@ class APFRewardTransform(BeliefTransform):
         in_keys: Sequence = (BELIEF_KEY, POSE_KEY, "action", "reward"),
         out_key: str = APF_REWARD_KEY,
         word_windows: WordWindowCache | None = None,
+        kernel: str = "auto",
     ) -> None:
+        check_kernel(kernel)
         if len(in_keys) != 4:
             raise ValueError(f"in_keys must be (belief, pose, action, reward) keys, got {in_keys}")
         if cell_size_m <= 0 or obstacle_radius_m <= 0 or xi <= 0:
@@ -174,8 +194,9 @@ class APFRewardTransform(BeliefTransform):
             candidate_poses_fn = partial(candidate_poses, params=sim_params or SimParams())
         self.candidate_poses_fn = candidate_poses_fn
         self.update_radius_cells = update_radius_cells
+        self.kernel = kernel
         self._tracker = FrontierTracker(
-            cluster_block, connectivity, update_radius_cells, word_windows
+            cluster_block, connectivity, update_radius_cells, word_windows, kernel
         )
         # per row, prepared when an observation arrives: delta [N, A] (eq 8), found [N] bool
         self._delta: torch.Tensor | None
@@ -194,6 +215,7 @@ class APFRewardTransform(BeliefTransform):
             "obstacle_radius_m": self.obstacle_radius_m,
             "update_radius_cells": self.update_radius_cells,
             "connectivity": self._tracker.connectivity,
+            "kernel": self.kernel,
         }
 
     # ------------------------------------------------------------- the maths
@@ -202,7 +224,7 @@ class APFRewardTransform(BeliefTransform):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """``delta`` ``[N, A]`` (eq 8) and frontier-found ``[N]`` for beliefs ``[N, H, W]`` and
         poses ``[N, 3]``, with ``tracker`` holding these beliefs' frontier blocks."""
-        goal, found = closest_cluster(tracker.clusters(self.min_cluster_size), pose[:, :2])
+        goal, found = tracker.closest(pose[:, :2], self.min_cluster_size)
         candidates = self.candidate_poses_fn(pose)
         if candidates.shape[:-2] != pose.shape[:-1] or candidates.shape[-1] != 3:
             raise ValueError(
@@ -213,7 +235,9 @@ class APFRewardTransform(BeliefTransform):
         # candidates that stay where the robot is (turns) share its obstacle distance
         moved = (candidates[..., :2] != pose[:, None, :2]).any(-1).any(0).tolist()
         which = [0] + [1 + a for a, m in enumerate(moved) if m]
-        searched = nearest_obstacle_dist2(belief, points[:, which], self.obstacle_radius_cells)
+        searched = nearest_obstacle_dist2(
+            belief, points[:, which], self.obstacle_radius_cells, self.kernel
+        )
         obstacle2 = searched[:, :1].expand(-1, points.shape[1]).clone()
         obstacle2[:, which] = searched
         goal2 = (points - goal[:, None, :]).square().sum(-1)
@@ -272,7 +296,9 @@ class APFRewardTransform(BeliefTransform):
     def _stateless_deltas(
         self, belief: torch.Tensor, pose: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        tracker = FrontierTracker(self._tracker.block, self._tracker.connectivity)
+        tracker = FrontierTracker(
+            self._tracker.block, self._tracker.connectivity, kernel=self.kernel
+        )
         tracker.reset(belief)
         return self._deltas(belief, pose, tracker)
 

@@ -49,7 +49,11 @@ from explore.sim.word_window import (
     CODE_FRONTIER,
     CODE_OCCUPIED,
     CODE_OTHER,
+    WordWindow,
     WordWindowCache,
+    check_kernel,
+    numba_serves,
+    transform_kernels,
     word_window,
     word_window_applies,
 )
@@ -81,6 +85,9 @@ class GlobalMapTransform(BeliefImageTransform):
         word_windows: the env step's shared
             :class:`~explore.sim.word_window.WordWindowCache`; None (default) computes the
             window alone.
+        kernel: :data:`~explore.sim.word_window.KERNELS`: what does the incremental refresh
+            (``"auto"``: the numba kernels of :mod:`explore.sim.transform_kernels` on CPU);
+            the image is the same.
 
     Examples:
         >>> import torch
@@ -94,7 +101,7 @@ class GlobalMapTransform(BeliefImageTransform):
         >>> transform = GlobalMapTransform(size=32)
         >>> transform  # doctest: +NORMALIZE_WHITESPACE
         GlobalMapTransform(size=32, encoding='single', update_radius_cells=None,
-            connectivity=4, in_keys=['belief', 'pose'], out_keys=['global_map'])
+            connectivity=4, kernel='auto', in_keys=['belief', 'pose'], out_keys=['global_map'])
         >>> image = transform(td)["global_map"]
         >>> image.shape, image.dtype
         (torch.Size([2, 1, 32, 32]), torch.uint8)
@@ -113,7 +120,9 @@ class GlobalMapTransform(BeliefImageTransform):
         in_keys: Sequence = (BELIEF_KEY, POSE_KEY),
         out_key: str = GLOBAL_MAP_KEY,
         word_windows: WordWindowCache | None = None,
+        kernel: str = "auto",
     ) -> None:
+        check_kernel(kernel)
         if encoding not in ENCODINGS:
             raise ValueError(f"encoding must be one of {ENCODINGS}, got {encoding!r}")
         if size < 2:
@@ -127,6 +136,7 @@ class GlobalMapTransform(BeliefImageTransform):
         self.update_radius_cells = update_radius_cells
         self.connectivity = connectivity
         self.word_windows = word_windows
+        self.kernel = kernel
         self._pooled: torch.Tensor | None  # [N, L, size, size] uint8 (see _pool)
         self._register_state("_pooled")
 
@@ -136,6 +146,7 @@ class GlobalMapTransform(BeliefImageTransform):
             "encoding": self.encoding,
             "update_radius_cells": self.update_radius_cells,
             "connectivity": self.connectivity,
+            "kernel": self.kernel,
         }
 
     @property
@@ -221,12 +232,40 @@ class GlobalMapTransform(BeliefImageTransform):
         reach = radius + max(8, scale)
         if not word_window_applies(belief, reach):
             return False
-        num, size, device = belief.shape[0], self.size, belief.device
         cell = torch.floor(pose[:, :2]).to(torch.int64)
-        window = word_window(belief, cell, reach, self.connectivity, self.word_windows, source)
+        window = word_window(
+            belief, cell, reach, self.connectivity, self.word_windows, source, self.kernel
+        )
+        span = min(self.size, 2 * radius // scale + 2)
+        if numba_serves(self.kernel, belief.device):
+            return transform_kernels.refresh_global_map(
+                window.codes.view(torch.uint8).numpy(),
+                window.row0.numpy(),
+                window.col0.numpy(),
+                cell.numpy(),
+                (height, width),
+                (off_row, off_col),
+                scale,
+                radius,
+                span,
+                self.encoding == "single",
+                self._pooled.numpy(),
+            )
+        return self._pool_words(window, cell, (height, width), span)
+
+    def _pool_words(
+        self, window: WordWindow, cell: torch.Tensor, map_shape: tuple[int, int], span: int
+    ) -> bool:
+        """The torch path of :meth:`_refresh_words`: pool the ``span x span`` pixels around
+        each robot ``cell`` ``[N, 2]`` int64 from its ``window``, rewrite those that meet the
+        refreshed square; False (nothing done) where a cell holds a value outside the
+        contract (``"single"``)."""
+        height, width = map_shape
+        scale, off_row, off_col = self._geometry(height, width)
+        radius = self.update_radius_cells
         codes = window.codes
-        _, win_rows, win_words = codes.shape
-        span = min(size, 2 * radius // scale + 2)
+        num, win_rows, win_words = codes.shape
+        size, device = self.size, codes.device
         offset = torch.tensor([off_row, off_col], device=device)
         first = torch.div(cell + offset - radius, scale, rounding_mode="floor")
         first = first.clamp(0, size - span)
