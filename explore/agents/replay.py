@@ -16,8 +16,8 @@ map or field pixels). The planner hint's channel (every pixel the planner's acti
 rebuilds both observations exactly. Everything else but action, action mask, the planner's
 actions, reward and done flags is dropped.
 
-At the default preset that is 6,868 bytes per transition (9,600 with the frontier field's
-channel, with or without the planner hint, which costs only its two actions). With n-step
+At the default preset that is 6,852 bytes per transition (9,584 with the frontier field's
+channel, 9,600 with the planner hint too, which costs only its two actions). With n-step
 returns (``shifted_next=False``) the next observation lies ``n`` steps ahead and its frames are
 stored in full too, about 9.3 KB at the default preset.
 
