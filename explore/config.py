@@ -218,8 +218,10 @@ class ModelConfig:
 
     channels: list[int] = ranged(low=1, default_factory=lambda: [16, 32, 32])
     """output channels of each conv layer"""
-    kernels: list[int] = ranged(low=1, default_factory=lambda: [8, 4, 3])
-    """kernel side of each conv layer (configs/model/qnet_fast.yaml: [4, 4, 3])"""
+    kernels: list[int] = ranged(low=1, default_factory=lambda: [4, 4, 3])
+    """kernel side of each conv layer: a 4x4 / 4 first layer (non-overlapping patches), which
+    ended a 300k-frame run at held-out AUC 0.479 where Nature DQN's 8x8 / 4 ended at 0.380
+    (README, "Training"); configs/model/qnet_nature.yaml: [8, 4, 3]"""
     strides: list[int] = ranged(low=1, default_factory=lambda: [4, 2, 1])
     """stride of each conv layer"""
     hidden: int = ranged(256, 1)
@@ -686,7 +688,7 @@ IMPLICIT_BEFORE = {
         "frontier_field": {"enabled": False, "progress_coef": 0.0},
         "planner_hint": {"enabled": False},
     },
-    "model": {"action_mask": False},
+    "model": {"action_mask": False, "kernels": [8, 4, 3], "strides": [4, 2, 1]},
     "loss": {"demo_weight": 0.0},
 }
 
@@ -696,8 +698,8 @@ def upgrade_config(stored: Mapping[str, Any]) -> DictConfig:
 
     ``stored`` (a checkpoint's ``"config"``, plain data) is merged onto the schema's defaults
     (:class:`TrainConfig`) and :data:`IMPLICIT_BEFORE`, the values a run made before a setting
-    existed had in effect (no frontier field, no planner hint, no action mask, no margin loss),
-    whatever today's defaults are. Every setting is then present and typed.
+    existed had in effect (no frontier field, no planner hint, no action mask, no margin loss,
+    Nature DQN's convolution kernels), whatever today's defaults are. Every setting is then present and typed.
 
     Raises:
         ConfigError: ``stored`` holds a key the schema does not know or a value of the wrong

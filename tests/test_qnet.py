@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+import pytest
 import torch
 import torch.nn.functional as F
 from hydra import compose, initialize_config_dir
@@ -64,9 +65,10 @@ def test_a_channels_last_input_gives_the_same_q_values_as_an_nchw_one():
         assert net(obs[None]).shape == (1, 32, 3)  # leading batch dimensions
 
 
-def test_qnet_fast_config_builds_a_4x4_first_convolution():
+@pytest.mark.parametrize(("group", "side"), [("qnet", 4), ("qnet_nature", 8)])
+def test_model_configs_build_their_first_convolution(group, side):
     with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
-        cfg = compose(config_name="train", overrides=["model=qnet_fast"])
+        cfg = compose(config_name="train", overrides=[f"model={group}"])
     validate_train_config(cfg)
     net = QNetwork(
         5,
@@ -75,7 +77,7 @@ def test_qnet_fast_config_builds_a_4x4_first_convolution():
         strides=tuple(cfg.model.strides),
         hidden=cfg.model.hidden,
     )
-    assert net.trunk[0].weight.shape == (16, 5, 4, 4) and net.trunk[0].stride == (4, 4)
+    assert net.trunk[0].weight.shape == (16, 5, side, side) and net.trunk[0].stride == (4, 4)
     obs = observations(5)
     with torch.no_grad():
         torch.testing.assert_close(net(obs), plain_q_values(net, obs), rtol=1e-5, atol=1e-5)

@@ -49,7 +49,7 @@ class QNetwork(nn.Module):
         for c_in, c_out, kernel, stride in zip(
             (in_channels, *channels[:-1]), channels, kernels, strides, strict=True
         ):
-            layers += [nn.Conv2d(c_in, c_out, kernel, stride=stride), nn.ReLU()]
+            layers += [nn.Conv2d(c_in, c_out, kernel, stride=stride), nn.ReLU(inplace=True)]
         self.trunk = nn.Sequential(*layers, nn.Flatten())
         with torch.no_grad():
             features = self.trunk(torch.zeros(1, in_channels, input_size, input_size)).shape[1]
