@@ -1,5 +1,5 @@
 # python train.py [group=option] [key=value ...]   (Hydra, version_base 1.3)
-# Defaults: Double DQN with proportional prioritized replay on procedural maps, CPU, ~20 min
+# Defaults: Double DQN with proportional prioritized replay on procedural maps, CPU, ~11 min
 # on a 2-core machine (600k frames, 14k gradient steps).
 # Every setting, its default, its range and what it means: explore/config.py (TrainConfig and
 # one dataclass per group below); `python train.py --cfg job` prints the composed config.
