@@ -699,7 +699,8 @@ def upgrade_config(stored: Mapping[str, Any]) -> DictConfig:
     ``stored`` (a checkpoint's ``"config"``, plain data) is merged onto the schema's defaults
     (:class:`TrainConfig`) and :data:`IMPLICIT_BEFORE`, the values a run made before a setting
     existed had in effect (no frontier field, no planner hint, no action mask, no margin loss,
-    Nature DQN's convolution kernels), whatever today's defaults are. Every setting is then present and typed.
+    Nature DQN's convolution kernels), whatever today's defaults are. Every setting is then
+    present and typed.
 
     Raises:
         ConfigError: ``stored`` holds a key the schema does not know or a value of the wrong
