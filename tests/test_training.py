@@ -18,6 +18,7 @@ from torchrl.data.postprocs import MultiStep
 
 from explore.agents.checkpoint import (
     REPLAY_DIR,
+    CheckpointError,
     load_checkpoint,
     load_replay,
     read_checkpoint,
@@ -264,7 +265,10 @@ def test_save_replay_lets_a_resumed_run_keep_its_buffer(tmp_path):
         f"total_frames={cfg.total_frames + 256}",
     )
     _run_train(resumed, tmp_path)
-    buffer = make_buffer(cfg.buffer, (5, 64, 64), 4)
+    buffer = make_buffer(cfg.buffer, (5, 64, 64), 4, levels=(3, 3, 3, 3, 6))
     assert load_replay(buffer, tmp_path / REPLAY_DIR)
     assert len(buffer) == cfg.total_frames + 256  # the first run's transitions, then 256 more
     assert buffer.sample()[OBSERVATION_KEY].shape[1:] == (5, 64, 64)
+    other = make_buffer(cfg.buffer, (5, 64, 64), 4, levels=(3, 3, 3, 3, 16))  # 4-bit globals
+    with pytest.raises(CheckpointError, match="global: 1366 bytes, expected 2048"):
+        load_replay(other, tmp_path / REPLAY_DIR)

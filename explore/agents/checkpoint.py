@@ -29,6 +29,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torchrl.data import ReplayBuffer
 
+from explore.agents.replay import CompactTransitions
 from explore.config import OBSERVATION_SETTINGS, upgrade_config
 
 POLICY_FORMAT = "explore-policy-1"
@@ -176,9 +177,29 @@ def save_replay(buffer: ReplayBuffer, directory: str | Path) -> tuple[int, float
 
 def load_replay(buffer: ReplayBuffer, directory: str | Path) -> bool:
     """Fill ``buffer`` from a :func:`save_replay` folder; False (buffer untouched) when there
-    is none."""
+    is none.
+
+    Raises:
+        CheckpointError: the saved transitions were packed for another observation or packing
+            (their fields' widths differ from what ``buffer``'s
+            :class:`~explore.agents.replay.CompactTransitions` stores); nothing on disk changes.
+    """
     directory = Path(directory)
     if not directory.is_dir():
         return False
     buffer.loads(directory)
+    packing = next(t for t in buffer.transform if isinstance(t, CompactTransitions))
+    if len(buffer):
+        stored = buffer.storage.get(torch.zeros(1, dtype=torch.int64))
+        wrong = [
+            f"{key}: {stored.get(key).shape[-1]} bytes, expected {width}"
+            for key, width in packing.packed_widths().items()
+            if stored.get(key).shape[-1] != width
+        ]
+        if wrong:
+            raise CheckpointError(
+                f"replay buffer {directory} was saved for another observation or packing "
+                f"({'; '.join(wrong)}); start without it (checkpoint.save_replay=false) or "
+                "delete the folder to refill the buffer"
+            )
     return True

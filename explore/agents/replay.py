@@ -188,6 +188,20 @@ class CompactTransitions(Transform):
         packed.set(("next", "global"), self._pack(next_obs, self._global_channels.tolist()))
         return packed
 
+    def packed_widths(self) -> dict[str | tuple[str, str], int]:
+        """Bytes per transition of each packed field ``inv`` stores (a stored buffer of another
+        observation or packing has other widths)."""
+        pixels = self.observation_shape[1] * self.observation_shape[2]
+        frame = packed_size(pixels, self.levels[0])
+        glob = sum(packed_size(pixels, self.levels[c]) for c in self._global_channels.tolist())
+        newest = 1 if self.shifted_next else self.num_frames
+        return {
+            "frames": self.num_frames * frame,
+            "global": glob,
+            ("next", "frame"): newest * frame,
+            ("next", "global"): glob,
+        }
+
     def _check_levels(self, obs: torch.Tensor) -> None:
         """Every channel ``c`` of ``[*, C, H, W]`` must lie in ``[0, levels[c])``."""
         if not obs.numel():
