@@ -48,10 +48,10 @@ from explore.agents.replay import bytes_per_transition
 from explore.config import validate_train_config
 from explore.contract import OBSERVATION_KEY
 from explore.envs import GridExplorerEnv
-from explore.envs.grid_explorer import KERNELS
 from explore.maps import procedural_mapset
 from explore.memory import keep_freed_memory
 from explore.pipeline import make_env, make_maps, observation_levels, planner_hint_channel
+from explore.sim.kernels import KERNELS
 
 
 def _timed_steps(env, steps: int, warmup: int = 3) -> float:

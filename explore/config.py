@@ -29,7 +29,6 @@ from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from explore.baselines import make_baseline
-from explore.envs.grid_explorer import KERNELS
 from explore.maps import SOURCES
 from explore.maps.houseexpo import GET_HOUSEEXPO, ID_LISTS
 from explore.pipeline import (
@@ -38,6 +37,7 @@ from explore.pipeline import (
     make_frontier_field,
     make_planner_hint,
 )
+from explore.sim.kernels import KERNELS
 from explore.sim.params import SimParams
 from explore.transforms.global_map import ENCODINGS
 

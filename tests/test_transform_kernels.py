@@ -19,12 +19,12 @@ from explore.maps import MapSet
 from explore.maps.procedural import generate_floor_plan, procedural_mapset
 from explore.sim.clusters import FrontierTracker, full_block_stats
 from explore.sim.frontier import frontier_mask, update_radius_for
+from explore.sim.kernels import numba_serves
 from explore.sim.params import SimParams
 from explore.sim.word_window import (
     WordWindowCache,
     _numba_word_window,
     _torch_word_window,
-    numba_serves,
 )
 from explore.transforms import APFRewardTransform, GlobalMapTransform
 from explore.transforms.apf import nearest_obstacle_dist2

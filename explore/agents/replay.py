@@ -44,6 +44,7 @@ from torchrl.envs.transforms import Transform
 
 from explore.agents.packing import digits_per_byte, pack_levels, packed_size, unpack_levels
 from explore.contract import OBSERVATION_KEY, PLANNER_ACTION_KEY
+from explore.sim.kernels import check_kernel, numba_serves
 
 _KEPT = (
     "action",
@@ -136,8 +137,7 @@ class CompactTransitions(Transform):
         kernel: str = "auto",
     ) -> None:
         super().__init__(in_keys=[], out_keys=[])
-        if kernel not in ("auto", "torch", "numba"):
-            raise ValueError(f"kernel must be auto, torch or numba, got {kernel!r}")
+        check_kernel(kernel)
         self.kernel = kernel
         channels = observation_shape[0]
         if not 0 < num_frames <= channels:
@@ -270,10 +270,7 @@ class CompactTransitions(Transform):
 
     def _numba_for(self, device: torch.device) -> bool:
         """Whether sampled data on ``device`` is rebuilt by the numba kernels (CPU only)."""
-        on_cpu = device.type == "cpu"
-        if self.kernel == "numba" and not on_cpu:
-            raise ValueError(f"kernel='numba' needs CPU data, got {device}")
-        return on_cpu and self.kernel != "torch"
+        return numba_serves(self.kernel, device)
 
     def _unpack_torch(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, torch.Tensor]:
         """The reference rebuild: ``[*N]`` packed -> two ``[*N, C, H, W]`` uint8 stacks."""

@@ -35,6 +35,7 @@ from explore.sim.belief import scan
 from explore.sim.egocentric import crop_offsets, egocentric_crop
 from explore.sim.geometry import disc_offsets
 from explore.sim.grid import cell_of, flat_offsets, locate_windows
+from explore.sim.kernels import numba_serves
 from explore.sim.motion import forward_known_blocked, move
 from explore.sim.params import SimParams
 from explore.sim.raycast import laser_tables, visible_cells
@@ -46,9 +47,6 @@ try:  # the fused CPU kernel is optional: without numba every env runs the torch
     from explore.sim.belief_views import BeliefViews
 except ImportError:
     fused = None
-
-#: the step kernels :class:`GridExplorerEnv` can run (``kernel=``)
-KERNELS = ("auto", "torch", "numba")
 
 
 class GridExplorerEnv(EnvBase):
@@ -113,15 +111,7 @@ class GridExplorerEnv(EnvBase):
         if len(batch_size) != 1 or batch_size[0] < 1:
             raise ValueError(f"batch_size must be one positive int, got {tuple(batch_size)}")
         super().__init__(batch_size=torch.Size(batch_size), device=device)
-        if kernel not in KERNELS:
-            raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
-        on_cpu = self.device.type == "cpu"
-        if kernel == "numba" and not on_cpu:
-            raise ValueError(f"kernel='numba' runs on CPU only, not on {self.device}")
-        if kernel == "numba" and fused is None:
-            raise ImportError("kernel='numba' needs numba (pip install numba)")
-        if kernel == "auto":
-            kernel = "numba" if on_cpu and fused is not None else "torch"
+        kernel = "numba" if numba_serves(kernel, self.device) else "torch"
         self.kernel = kernel
         self.params = params
         self.maps = maps.to(self.device)

@@ -26,10 +26,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from explore.sim.frontier import check_connectivity, frontier_mask, window_frontier
+from explore.sim.kernels import check_kernel, numba_serves
 from explore.sim.word_window import (
     WordWindowCache,
-    check_kernel,
-    numba_serves,
     transform_kernels,
     word_block_stats,
     word_window,
@@ -224,7 +223,7 @@ class FrontierTracker(nn.Module):
         update_radius_cells: half-side of the square refreshed around the robot, or None.
         word_windows: the env step's shared :class:`~explore.sim.word_window.WordWindowCache`
             (8-cell blocks read their cells from its window); None computes the window alone.
-        kernel: :data:`~explore.sim.word_window.KERNELS`: what refreshes 8-cell blocks and
+        kernel: :data:`~explore.sim.kernels.KERNELS`: what refreshes 8-cell blocks and
             finds the closest cluster (:meth:`closest`); the results are the same.
     """
 

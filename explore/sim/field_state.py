@@ -36,15 +36,13 @@ from explore.sim.frontier_field import (
     sweeps_after_robot,
 )
 from explore.sim.geometry import disc_offsets
+from explore.sim.kernels import check_kernel, numba_serves
 from explore.sim.params import SimParams
 
 try:  # the CPU kernels are optional: without numba every state is updated by torch
     from explore.sim import field_kernels
 except ImportError:
     field_kernels = None
-
-#: the kernels :class:`FrontierField` can run (``kernel=``)
-KERNELS = ("auto", "torch", "numba")
 
 
 class FieldState(NamedTuple):
@@ -91,10 +89,7 @@ class FrontierField:
         update_radius_cells: int | None,
         kernel: str = "auto",
     ) -> None:
-        if kernel not in KERNELS:
-            raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
-        if kernel == "numba" and field_kernels is None:
-            raise ImportError("kernel='numba' needs numba (pip install numba)")
+        check_kernel(kernel)
         self.params = params
         self.block = block
         self.min_frontier_cells = min_frontier_cells
@@ -110,10 +105,7 @@ class FrontierField:
 
     def _numba(self, tensor: torch.Tensor) -> bool:
         """Whether the numba kernels update states of ``tensor``'s device."""
-        if self.kernel == "numba" and tensor.device.type != "cpu":
-            raise ValueError(f"kernel='numba' runs on CPU only, not on {tensor.device}")
-        on_cpu = tensor.device.type == "cpu" and field_kernels is not None
-        return self.kernel == "numba" or (self.kernel == "auto" and on_cpu)
+        return numba_serves(self.kernel, tensor.device)
 
     def reset(
         self,

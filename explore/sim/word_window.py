@@ -11,7 +11,8 @@ step; a :class:`WordWindowCache` lets them share it.
 Kernels: the window, and the per-step work of those transforms that reads it, has a compiled
 CPU version in :mod:`explore.sim.transform_kernels` (numba), bit-identical to the torch code
 here, which stays the reference and the CUDA path. Each user takes a ``kernel`` argument
-(:data:`KERNELS`; :func:`numba_serves` says which one runs).
+(:data:`~explore.sim.kernels.KERNELS`; :func:`~explore.sim.kernels.numba_serves` says which
+one runs).
 """
 
 import sys
@@ -22,16 +23,13 @@ import numpy as np
 import torch
 
 from explore.contract import FREE, OCCUPIED, UNKNOWN
+from explore.sim.kernels import numba_serves
 
 try:  # the compiled kernels are optional: without numba everything runs the torch code
     from explore.sim import transform_kernels
 except ImportError:
     transform_kernels = None
 
-KERNELS = ("auto", "torch", "numba")
-"""``kernel=`` choices: ``"torch"`` the batched torch code (any device; the reference),
-``"numba"`` the compiled CPU kernels of :mod:`explore.sim.transform_kernels` (CPU tensors only),
-``"auto"`` numba on CPU when it imports, else torch."""
 
 _LANES = 0x0101010101010101
 _LOW7 = 0x7F7F7F7F7F7F7F7F
@@ -78,28 +76,6 @@ class WordWindow:
     row0: torch.Tensor
     col0: torch.Tensor
     reach: int
-
-
-def check_kernel(kernel: str) -> None:
-    """ValueError unless ``kernel`` is one of :data:`KERNELS`; ImportError for ``"numba"``
-    without numba."""
-    if kernel not in KERNELS:
-        raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
-    if kernel == "numba" and transform_kernels is None:
-        raise ImportError("kernel='numba' needs numba (pip install numba)")
-
-
-def numba_serves(kernel: str, device: torch.device) -> bool:
-    """Whether the numba kernels run for tensors on ``device`` under ``kernel`` (checked
-    with :func:`check_kernel`); ValueError for ``"numba"`` off the CPU."""
-    check_kernel(kernel)
-    if kernel == "torch":
-        return False
-    if device.type != "cpu":
-        if kernel == "numba":
-            raise ValueError(f"kernel='numba' runs on CPU only, not on {device}")
-        return False
-    return transform_kernels is not None
 
 
 def word_window_applies(belief: torch.Tensor, reach: int) -> bool:
@@ -227,7 +203,7 @@ class WordWindowCache:
         Args:
             source: the belief tensor as the tensordict holds it (``belief`` may be a
                 flattened view of it; default ``belief``): what identifies the step.
-            kernel: what computes a window that is not kept (:data:`KERNELS`).
+            kernel: what computes a window that is not kept (:data:`~explore.sim.kernels.KERNELS`).
         """
         source = belief if source is None else source
         key = (reach, connectivity, source._version, tuple(belief.shape), belief.device)
@@ -271,7 +247,7 @@ def word_window(
         connectivity: 4 or 8, the frontier test's neighbourhood.
         cache: the env step's shared :class:`WordWindowCache`, or None to compute it here.
         source: the key of ``cache`` (see :meth:`WordWindowCache.get`; default ``belief``).
-        kernel: :data:`KERNELS`; both give the same window.
+        kernel: :data:`~explore.sim.kernels.KERNELS`; both give the same window.
     """
     if cache is None:
         return _word_window(belief, cell, reach, connectivity, kernel)

@@ -45,14 +45,10 @@ from torchrl.data import Bounded, Composite
 from explore.contract import APF_REWARD_KEY, BELIEF_KEY, OCCUPIED, POSE_KEY
 from explore.sim.clusters import FrontierTracker
 from explore.sim.frontier import gather_cells
+from explore.sim.kernels import check_kernel, numba_serves
 from explore.sim.motion import candidate_poses
 from explore.sim.params import SimParams
-from explore.sim.word_window import (
-    WordWindowCache,
-    check_kernel,
-    numba_serves,
-    transform_kernels,
-)
+from explore.sim.word_window import WordWindowCache, transform_kernels
 from explore.transforms.common import BeliefTransform
 
 
@@ -68,7 +64,7 @@ def nearest_obstacle_dist2(
         belief: ``[N, H, W]`` uint8.
         points: ``[N, P, 2]`` float ``(row, col)`` in cells.
         radius_cells: search radius; the result is at most ``radius_cells ** 2``.
-        kernel: :data:`~explore.sim.word_window.KERNELS` (the same result).
+        kernel: :data:`~explore.sim.kernels.KERNELS` (the same result).
 
     Returns:
         ``[N, P]`` float32 squared distances in cells^2.
@@ -126,7 +122,7 @@ class APFRewardTransform(BeliefTransform):
         word_windows: the env step's shared
             :class:`~explore.sim.word_window.WordWindowCache` (for the tracker's 8-cell
             blocks); None (default) computes the window alone.
-        kernel: :data:`~explore.sim.word_window.KERNELS`: what refreshes the frontier blocks
+        kernel: :data:`~explore.sim.kernels.KERNELS`: what refreshes the frontier blocks
             and finds the goal and obstacle distances (``"auto"``: the numba kernels of
             :mod:`explore.sim.transform_kernels` on CPU); the reward is the same.
 

@@ -44,6 +44,7 @@ from torchrl.data import Bounded, Composite
 
 from explore.contract import BELIEF_KEY, FREE, GLOBAL_MAP_KEY, OCCUPIED, POSE_KEY
 from explore.sim.frontier import OUTSIDE, check_connectivity, window_frontier
+from explore.sim.kernels import check_kernel, numba_serves
 from explore.sim.word_window import (
     CODE_FREE,
     CODE_FRONTIER,
@@ -51,8 +52,6 @@ from explore.sim.word_window import (
     CODE_OTHER,
     WordWindow,
     WordWindowCache,
-    check_kernel,
-    numba_serves,
     transform_kernels,
     word_window,
     word_window_applies,
@@ -85,7 +84,7 @@ class GlobalMapTransform(BeliefImageTransform):
         word_windows: the env step's shared
             :class:`~explore.sim.word_window.WordWindowCache`; None (default) computes the
             window alone.
-        kernel: :data:`~explore.sim.word_window.KERNELS`: what does the incremental refresh
+        kernel: :data:`~explore.sim.kernels.KERNELS`: what does the incremental refresh
             (``"auto"``: the numba kernels of :mod:`explore.sim.transform_kernels` on CPU);
             the image is the same.
 
