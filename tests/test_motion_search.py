@@ -103,9 +103,11 @@ def search(belief, target, start, heading, stamp=1, work=None):
     )
 
 
-def sees(belief, target, padded_r, padded_c, heading, work) -> bool:
-    r = int(np.floor(padded_r)) - TABLES.margin
-    c = int(np.floor(padded_c)) - TABLES.margin
+def cast_from(belief, target, r, c):
+    """:func:`cast_view` from map cell ``(r, c)``: the seeing sectors' bit mask, and per sector
+    the first unknown cell it reveals and how many (``[headings]`` int64 each)."""
+    u = np.zeros(TABLES.num_headings, dtype=np.int64)
+    count = np.zeros(TABLES.num_headings, dtype=np.int64)
     mask = cast_view(
         belief,
         target,
@@ -120,9 +122,16 @@ def sees(belief, target, padded_r, padded_c, heading, work) -> bool:
         TABLES.node_rank,
         TABLES.node_reach2,
         VIEW_RANGE2,
-        np.zeros(TABLES.num_headings, dtype=np.int64),
-        np.zeros(TABLES.num_headings, dtype=np.int64),
+        u,
+        count,
     )
+    return mask, u, count
+
+
+def sees(belief, target, padded_r, padded_c, heading, work) -> bool:
+    r = int(np.floor(padded_r)) - TABLES.margin
+    c = int(np.floor(padded_c)) - TABLES.margin
+    mask, _, _ = cast_from(belief, target, r, c)
     return bool(mask & TABLES.view_mask[heading])
 
 
@@ -159,25 +168,7 @@ def test_cast_view_walks_the_trie_depth_first_as_the_laser_order_defines_it():
     _, frontier = layers(belief)
     seeing = 0
     for r, c in [(25, 40), (40, 30), (45, 50), (5, 5), (35, 75)]:
-        u = np.zeros(TABLES.num_headings, dtype=np.int64)
-        count = np.zeros(TABLES.num_headings, dtype=np.int64)
-        mask = cast_view(
-            belief,
-            frontier,
-            r,
-            c,
-            TABLES.node_dr,
-            TABLES.node_dc,
-            TABLES.node_parent,
-            TABLES.node_sector,
-            TABLES.node_dist2,
-            TABLES.node_skip,
-            TABLES.node_rank,
-            TABLES.node_reach2,
-            VIEW_RANGE2,
-            u,
-            count,
-        )
+        mask, u, count = cast_from(belief, frontier, r, c)
         expected_mask, expected_u, expected_count = cast_in_laser_order(belief, frontier, r, c)
         assert mask == expected_mask
         sectors = [s for s in range(TABLES.num_headings) if (mask >> s) & 1]
