@@ -206,7 +206,7 @@ class CompactTransitions(Transform):
         """Every channel ``c`` of ``[*, C, H, W]`` must lie in ``[0, levels[c])``."""
         if not obs.numel():
             return
-        high = obs.transpose(0, -3).reshape(obs.shape[-3], -1).amax(1).tolist()
+        high = obs.reshape(-1, *obs.shape[-3:]).amax(dim=(0, 2, 3)).tolist()  # no copy
         for channel, (value, count) in enumerate(zip(high, self.levels, strict=True)):
             if value >= count:
                 raise ValueError(
