@@ -497,6 +497,9 @@ class EvalConfig:
     threads: int = ranged(2, 1)
     output_dir: str | None = None
     """null: the Hydra run dir"""
+    compare_to: str | None = None
+    """one of ``policies``: every other policy is paired against it map by map (mean difference,
+    95% bootstrap interval, by house-size tercile; ``paired.md``)"""
     gif: GifConfig = field(default_factory=GifConfig)
 
 
@@ -622,6 +625,11 @@ def eval_config_problems(cfg: DictConfig) -> list[str]:
         )
     if cfg.env.source == "houseexpo":
         problems += _houseexpo_problems(cfg, ("maps.id_file",) if cfg.maps.ids is None else ())
+    if cfg.compare_to is not None and cfg.compare_to not in cfg.policies:
+        problems.append(
+            f"compare_to={cfg.compare_to!r} is not one of the evaluated policies "
+            f"{list(cfg.policies)}"
+        )
     return problems
 
 

@@ -103,6 +103,13 @@ def test_eval_config_ranges_and_baseline_arguments_are_checked():
     assert lines[2].startswith("baselines.greedy_frontier: block and min_cluster_cells")
 
 
+def test_eval_compare_to_must_be_an_evaluated_policy():
+    cfg = config("eval", "policies=[random,nearest_frontier]", "compare_to=greedy_frontier")
+    with pytest.raises(ConfigError, match="compare_to='greedy_frontier' is not one of"):
+        validate_eval_config(cfg)
+    validate_eval_config(config("eval", "policies=[random,nearest_frontier]", "compare_to=random"))
+
+
 @pytest.mark.slow
 def test_a_refused_command_creates_no_run_directory(tmp_path):
     run_dir = tmp_path / "run"

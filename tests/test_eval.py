@@ -24,8 +24,9 @@ def write_checkpoint(path: Path) -> Path:
     return checkpoint(learner, cfg, path.name)
 
 
-def tiny_eval(tmp_path: Path, name: str, policies: list[str]) -> dict:
+def tiny_eval(tmp_path: Path, name: str, policies: list[str], *extra: str) -> dict:
     overrides = [
+        *extra,
         "maps.num_maps=3",
         "steps=30",
         "batch_size=2",  # two batches: 2 maps, then 1
@@ -64,12 +65,16 @@ def test_same_seed_gives_the_same_table_and_every_report_file(tmp_path):
 
 
 def test_every_policy_sees_the_same_starts(tmp_path):
-    result = tiny_eval(tmp_path, "c", ["random", "nearest_frontier"])
+    result = tiny_eval(tmp_path, "c", ["random", "nearest_frontier"], "compare_to=random")
     curves = json.loads((tmp_path / "c" / "curves.json").read_text())
     for name in curves["random"]:
         first_scan = {p: curves[p][name]["coverage"][0] for p in curves}
         assert len(set(first_scan.values())) == 1  # same map, start pose and first scan
     assert result["seconds"].keys() == {"random", "nearest_frontier"}
+    paired = json.loads((tmp_path / "c" / "paired.json").read_text())
+    assert list(paired) == ["nearest_frontier"]  # against random, map by map
+    assert paired["nearest_frontier"]["all"]["auc"]["maps"] == 3
+    assert "minus **random**" in (tmp_path / "c" / "paired.md").read_text()
 
 
 def test_a_checkpoint_path_can_be_the_gif_policy(tmp_path):

@@ -73,7 +73,7 @@ def test_learn_step_writes_the_absolute_double_dqn_td_error_as_priority():
 
     optimizer = make_optimizer(OmegaConf.create({"lr": 1e-2, "eps": 1e-8}), loss)
     buffer.set_rng(torch.Generator().manual_seed(0))  # else the sampler draws from numpy's
-    figures = learn_step(buffer, loss, optimizer, max_grad_norm=10.0)
+    figures = learn_step(buffer, loss, optimizer, max_grad_norm=10.0, measure_q=True)
 
     index = sampled[0]["index"]
     batch = data[index]
@@ -93,6 +93,7 @@ def test_learn_step_writes_the_absolute_double_dqn_td_error_as_priority():
     expected = (delta.abs() + sampler._eps) ** sampler.alpha
     torch.testing.assert_close(written, expected, rtol=1e-5, atol=1e-7)
     assert abs(figures["td_error"] - delta.abs().mean().item()) < 1e-5
+    assert abs(figures["q_taken"] - q_taken.mean().item()) < 1e-5  # before the step
     # the check tells Double DQN from plain DQN and terminated from truncated transitions
     assert (next_target.argmax(1) != next_action).any()
     assert batch["next", "terminated"].any()

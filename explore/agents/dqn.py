@@ -165,26 +165,40 @@ def demo_margin_loss(
     return torch.where(allowed, gap, 0.0).mean()
 
 
+@torch.no_grad()
+def taken_action_value(loss: DQNLoss, sample: TensorDictBase) -> float:
+    """Mean online ``Q(s, a)`` over a sample's stored actions ``a``, in reward units."""
+    net = loss.value_network
+    with loss.value_network_params.to_module(net):
+        values = net(sample.select(*net.in_keys, strict=False).clone(False)).get("action_value")
+    action = sample.get("action").reshape(-1, 1)
+    return values.gather(1, action).mean().item()
+
+
 def learn_step(
     buffer: TensorDictPrioritizedReplayBuffer,
     loss: DQNLoss,
     optimizer: torch.optim.Optimizer,
     max_grad_norm: float,
     demo: tuple[str, float, float] | None = None,
+    measure_q: bool = False,
 ) -> dict[str, float]:
     """One gradient step of Algorithm 1: sample, Double DQN loss, clipped step, priorities.
 
     ``DQNLoss`` writes the squared TD error; the priority is ``p = |delta|``, so its square root
     goes back to the buffer. ``demo = (key, weight, margin)`` adds ``weight`` times
-    :func:`demo_margin_loss` on the actions stored under ``key``.
+    :func:`demo_margin_loss` on the actions stored under ``key``. ``measure_q`` also reports
+    the scale of the online network's values on the sample (one more forward pass), the figure
+    to hold against the discounted return.
 
     Returns:
-        loss, mean |TD error| and gradient norm of the step (and the margin loss with ``demo``).
+        loss, mean |TD error| and gradient norm of the step (and the margin loss with ``demo``;
+        ``q_taken``, the mean ``Q(s, a)`` of the stored actions, with ``measure_q``).
     """
     sample = buffer.sample()
+    figures = {"q_taken": taken_action_value(loss, sample)} if measure_q else {}
     loss_td = loss(sample)
     total = loss_td["loss"]
-    figures = {}
     if demo is not None:
         key, weight, margin = demo
         margin_loss = demo_margin_loss(loss, sample, key, margin)

@@ -1,10 +1,11 @@
 """``run_evaluation(cfg)``: all of ``python eval.py`` but Hydra (see ``configs/eval.yaml``).
 
 Loads the maps once, runs every policy on every map from the same start (``start_seed``) for the
-full ``steps`` budget, computes the metrics, writes the report and the GIF, and returns the
-summaries.
+full ``steps`` budget, computes the metrics, writes the report (with ``compare_to``, the paired
+comparison of :mod:`explore.evaluation.paired`) and the GIF, and returns the summaries.
 """
 
+import json
 import logging
 import os
 import re
@@ -15,6 +16,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from explore.evaluation.metrics import per_map_metrics, size_terciles, summarise
+from explore.evaluation.paired import paired_differences, paired_markdown
 from explore.evaluation.policies import policy_factory
 from explore.evaluation.protocol import evaluate
 from explore.evaluation.report import write_gif, write_report
@@ -84,6 +86,10 @@ def run_evaluation(cfg: DictConfig, out_dir: str | Path) -> dict:
         "config": OmegaConf.to_container(cfg, resolve=True),
     }
     table = write_report(out_dir, curves, metrics, summaries, maps.names, free_area, terciles, meta)
+    if cfg.compare_to is not None:
+        paired = paired_differences(metrics, cfg.compare_to, terciles)
+        (out_dir / "paired.json").write_text(json.dumps(paired, indent=1))
+        (out_dir / "paired.md").write_text(paired_markdown(paired, cfg.compare_to))
     if gif_frames:  # last, so that tables are on disk whatever happens to the picture
         slug = re.sub(r"[^A-Za-z0-9_.-]+", "_", str(gif.policy)).strip("_")
         path = out_dir / f"episode_{slug}_{maps.names[gif.map]}.gif"
