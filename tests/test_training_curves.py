@@ -1,8 +1,9 @@
 """The ablation report: training curves of several runs, grouped by label over seeds."""
 
+import numpy as np
 import pytest
 
-from explore.evaluation.training_curves import main, read_curve, summarise_runs
+from explore.evaluation.training_curves import largest_drop, main, read_curve, summarise_runs
 
 
 def fake_run(root, name, values, metric="coverage_auc"):
@@ -23,13 +24,24 @@ def test_seeds_are_grouped_final_and_best_are_their_mean(tmp_path):
     assert rows[0]["final_mean"] == pytest.approx(0.4)
     assert rows[0]["best_mean"] == pytest.approx(0.5)  # (0.5 + 0.5) / 2
     assert rows[1]["final_mean"] == pytest.approx(0.6) and rows[1]["final_std"] == 0
+    assert rows[0]["drop_mean"] == pytest.approx(0.1)  # a0 fell 0.5 -> 0.3, a1 never fell
+
+
+def test_the_largest_drop_counts_from_the_first_evaluation_at_the_level():
+    curve = np.array([[1, 0.30], [2, 0.20], [3, 0.60], [4, 0.55], [5, 0.70], [6, 0.62]])
+    assert largest_drop(curve) == pytest.approx(0.10)  # 0.30 -> 0.20
+    assert largest_drop(curve, level=0.5) == pytest.approx(0.08)  # 0.70 -> 0.62
+    assert largest_drop(curve[:3], level=0.5) == 0.0
+    assert np.isnan(largest_drop(curve, level=0.9))  # never reached
 
 
 def test_cli_writes_plots_and_tables(tmp_path, capsys):
     a0 = fake_run(tmp_path, "a0", [0.1, 0.5])
-    main(["--out", str(tmp_path / "out" / "abl"), f"A={a0}"])
+    main(["--out", str(tmp_path / "out" / "abl"), f"A={a0}", "--level", "coverage_auc=0.3"])
     assert (tmp_path / "out" / "abl_coverage_auc.png").stat().st_size > 0
     assert "| A | 1 | 50,000 | 0.500" in (tmp_path / "out" / "abl_coverage_200.md").read_text()
+    with pytest.raises(SystemExit, match="METRIC=VALUE"):
+        main(["--out", str(tmp_path / "x"), f"A={a0}", "--level", "auc=0.3"])
 
 
 def test_a_run_without_evaluations_is_named(tmp_path):

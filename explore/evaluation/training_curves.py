@@ -5,12 +5,14 @@
 end) through TorchRL's CSV logger, under ``<run>/<experiment>/scalars/eval/<name>.csv`` as
 ``frames,value`` rows after a ``frames,<name>`` header. This module groups runs by label (one
 run per seed), plots each label's mean over seeds against frames with the seeds' range as a
-band, and tabulates, per label, the final and the best evaluation (mean and standard deviation
-over seeds).
+band, and tabulates, per label, the final and the best evaluation and the largest drop below the
+running best (:func:`largest_drop`; counted from the first evaluation at a ``--level``, e.g. the
+planner's figure), each as mean and standard deviation over seeds.
 
     python -m explore.evaluation.training_curves --out docs/results/ablation \\
         Baseline=runs/base_s0,runs/base_s1 "+ global observation"=runs/glob_s0 ...
-    python -m explore.evaluation.training_curves outputs/2026-01-01/00-00-00 --out curves
+    python -m explore.evaluation.training_curves outputs/2026-01-01/00-00-00 --out curves \
+        --level coverage_auc=0.744
 """
 
 import argparse
@@ -67,15 +69,33 @@ def _aligned(curves: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     return np.array(frames), values
 
 
+def largest_drop(curve: np.ndarray, level: float = -np.inf) -> float:
+    """How far a run's evaluations fell below their running best: the largest ``running best -
+    value`` over the evaluations from the first one at or above ``level`` on (0 for a curve that
+    never fell; ``nan`` when no evaluation reached ``level``). ``curve``: :func:`read_curve`."""
+    values = curve[:, 1]
+    reached = np.flatnonzero(values >= level)
+    if reached.size == 0:
+        return float("nan")
+    tail = values[reached[0] :]
+    return float((np.maximum.accumulate(tail) - tail).max())
+
+
 def summarise_runs(
-    runs: Mapping[str, Sequence[str | Path]], metric: str, max_frames: float = np.inf
+    runs: Mapping[str, Sequence[str | Path]],
+    metric: str,
+    max_frames: float = np.inf,
+    level: float = -np.inf,
 ) -> list[dict]:
-    """Per label: seeds, frames of the last evaluation, final and best values (mean, std)."""
+    """Per label: seeds, frames of the last evaluation, final and best values and the largest
+    drop below the running best once ``level`` was reached (:func:`largest_drop`), as mean and
+    std over seeds."""
     rows = []
     for label, dirs in runs.items():
         curves = [read_curve(d, metric, max_frames=max_frames) for d in dirs]
         final = np.array([c[-1, 1] for c in curves])
         best = np.array([c[:, 1].max() for c in curves])
+        drop = np.array([largest_drop(c, level) for c in curves])
         rows.append(
             dict(
                 label=label,
@@ -85,6 +105,8 @@ def summarise_runs(
                 final_std=final.std(),
                 best_mean=best.mean(),
                 best_std=best.std(),
+                drop_mean=drop.mean(),
+                drop_std=drop.std(),
             )
         )
     return rows
@@ -94,14 +116,15 @@ def markdown(rows: Sequence[dict], metric: str) -> str:
     """The table of :func:`summarise_runs` as Markdown."""
     name = METRICS.get(metric, metric)
     lines = [
-        f"| run | seeds | frames | final {name} | best {name} |",
-        "|---|---|---|---|---|",
+        f"| run | seeds | frames | final {name} | best {name} | largest drop below best |",
+        "|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['label']} | {r['seeds']} | {r['frames']:,} | "
             f"{r['final_mean']:.3f} ± {r['final_std']:.3f} | "
-            f"{r['best_mean']:.3f} ± {r['best_std']:.3f} |"
+            f"{r['best_mean']:.3f} ± {r['best_std']:.3f} | "
+            f"{r['drop_mean']:.3f} ± {r['drop_std']:.3f} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -138,6 +161,20 @@ def _parse_runs(specs: Sequence[str]) -> dict[str, list[str]]:
     return runs
 
 
+def _parse_levels(specs: Sequence[str]) -> dict[str, float]:
+    """``METRIC=VALUE`` specs by metric (one of :data:`METRICS`)."""
+    levels = {}
+    for spec in specs:
+        metric, sep, value = spec.partition("=")
+        if not sep or metric not in METRICS:
+            raise SystemExit(f"expected --level METRIC=VALUE, METRIC one of {list(METRICS)}")
+        try:
+            levels[metric] = float(value)
+        except ValueError:
+            raise SystemExit(f"--level {spec!r}: {value!r} is not a number") from None
+    return levels
+
+
 def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -149,11 +186,23 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument(
         "--max-frames", type=float, default=np.inf, help="tables: evaluations up to this budget"
     )
+    parser.add_argument(
+        "--level",
+        action="append",
+        default=[],
+        metavar="METRIC=VALUE",
+        help="count drops below the running best from the first evaluation at VALUE on "
+        "(e.g. coverage_auc=0.744, the planner's figure); default: from the first",
+    )
     args = parser.parse_args(argv)
     runs = _parse_runs(args.runs)
+    levels = _parse_levels(args.level)
     out = Path(args.out)
     try:
-        tables = {m: markdown(summarise_runs(runs, m, args.max_frames), m) for m in METRICS}
+        tables = {
+            m: markdown(summarise_runs(runs, m, args.max_frames, levels.get(m, -np.inf)), m)
+            for m in METRICS
+        }
     except (FileNotFoundError, ValueError) as error:
         raise SystemExit(f"nothing to plot: {error}") from None
     out.parent.mkdir(parents=True, exist_ok=True)
