@@ -2,6 +2,7 @@
 
 import copy
 
+import pytest
 import torch
 from omegaconf import OmegaConf
 from tensordict import TensorDict
@@ -9,9 +10,15 @@ from tensordict.nn import TensorDictModule
 from torchrl.data import Categorical
 from torchrl.modules import QValueActor
 
-from explore.agents.dqn import learn_step, make_buffer, make_loss, make_optimizer
+from explore.agents.dqn import (
+    demo_margin_loss,
+    learn_step,
+    make_buffer,
+    make_loss,
+    make_optimizer,
+)
 from explore.agents.qnet import QNetwork
-from explore.contract import OBSERVATION_KEY
+from explore.contract import OBSERVATION_KEY, PLANNER_ACTION_KEY
 
 SHAPE = (2, 36, 36)  # one stacked frame and one global channel, the smallest the trunk takes
 NUM = 48
@@ -98,3 +105,24 @@ def test_learn_step_writes_the_absolute_double_dqn_td_error_as_priority():
     assert (next_target.argmax(1) != next_action).any()
     assert batch["next", "terminated"].any()
     assert (batch["next", "done"] & ~batch["next", "terminated"]).any()
+
+
+def test_the_margin_loss_reads_the_online_values_of_dqn_loss_own_pass():
+    torch.manual_seed(0)
+    net = QNetwork(in_channels=SHAPE[0], channels=(4, 4, 4), hidden=16, input_size=SHAPE[-1])
+    loss, _ = make_loss(LOSS, q_actor(net))
+    data = transitions(torch.Generator().manual_seed(2))
+    data.set(PLANNER_ACTION_KEY, torch.randint(0, 3, (NUM,)))
+    buffer = make_buffer(BUFFER, SHAPE, num_frames=1)
+    buffer.extend(data)
+    sampled = []
+    draw = buffer.sample
+    buffer.sample = lambda: sampled.append(draw()) or sampled[-1]
+    before = copy.deepcopy(net)
+    optimizer = make_optimizer(OmegaConf.create({"lr": 1e-2, "eps": 1e-8}), loss)
+    figures = learn_step(buffer, loss, optimizer, 10.0, demo=(PLANNER_ACTION_KEY, 1.0, 0.8))
+    batch = data[sampled[0]["index"]]
+    with torch.no_grad():
+        values = before(batch[OBSERVATION_KEY])
+    want = demo_margin_loss(values, batch[PLANNER_ACTION_KEY], 0.8)
+    assert figures["demo_margin_loss"] == pytest.approx(want.item(), rel=1e-5)

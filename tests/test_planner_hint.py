@@ -11,7 +11,7 @@ from tensordict.nn import TensorDictModule
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
-from explore.agents.dqn import demo_margin_loss, make_loss, make_q_actor
+from explore.agents.dqn import demo_margin_loss, make_q_actor
 from explore.baselines import NearestFrontierPolicy
 from explore.config import ConfigError, TrainConfig, validate_train_config
 from explore.contract import PLANNER_ACTION_KEY
@@ -76,32 +76,28 @@ def test_a_partial_reset_forgets_only_the_reset_rows_goals():
     assert transform.planner._goal[1] == goals[1]
 
 
-def _actor_and_loss():
+def test_margin_loss_is_dqfd_large_margin_term():
     cfg = OmegaConf.structured(TrainConfig)  # the schema's defaults
     cfg.env.num_envs = 2
     env = make_env(cfg.env, MAPS)
     actor = make_q_actor(cfg.model, env)
-    loss, _ = make_loss(cfg.loss, actor)
-    return actor, loss, env
-
-
-def test_margin_loss_is_dqfd_large_margin_term():
-    actor, loss, env = _actor_and_loss()
-    obs = env.reset()["observation"]
-    with torch.no_grad():
-        values = actor(TensorDict({"observation": obs}, [2]))["action_value"]
-    demo = values.argmin(1)  # the worst action: it loses by the gap plus the margin
-    sample = TensorDict({"observation": obs, PLANNER_ACTION_KEY: demo}, [2])
-    got = demo_margin_loss(loss, sample, PLANNER_ACTION_KEY, margin=0.8)
-    want = (values.amax(1) + 0.8 - values.min(1).values).mean()
+    values = actor(TensorDict({"observation": env.reset()["observation"]}, [2]))["action_value"]
+    fixed = values.detach()
+    demo = fixed.argmin(1)  # the worst action: it loses by the gap plus the margin
+    got = demo_margin_loss(values, demo, margin=0.8)
+    want = (fixed.amax(1) + 0.8 - fixed.min(1).values).mean()
     assert got.item() == pytest.approx(want.item(), rel=1e-5)
-    best = values.argmax(1)  # the best action wins unless another is within the margin
-    sample.set(PLANNER_ACTION_KEY, best)
-    gap = values.amax(1) - values.topk(2, dim=1).values[:, 1]
-    got = demo_margin_loss(loss, sample, PLANNER_ACTION_KEY, margin=0.8)
+    best = fixed.argmax(1)  # the best action wins unless another is within the margin
+    gap = fixed.amax(1) - fixed.topk(2, dim=1).values[:, 1]
+    got = demo_margin_loss(values, best, margin=0.8)
     assert got.item() == pytest.approx((0.8 - gap).clamp(min=0).mean().item(), rel=1e-5)
     got.backward()
-    assert any(p.grad is not None for p in loss.value_network_params.values(True, True))
+    assert any(p.grad is not None for p in actor.parameters())
+    masked = fixed.clone()
+    masked[0, 1] = torch.finfo(masked.dtype).min  # row 0's demonstrated action is masked
+    assert demo_margin_loss(masked, torch.tensor([1, 1]), 0.8) == pytest.approx(
+        demo_margin_loss(masked[1:], torch.tensor([1]), 0.8).item() / 2, rel=1e-5
+    )
 
 
 def test_margin_loss_without_the_hint_is_a_config_error():

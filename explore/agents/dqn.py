@@ -6,7 +6,8 @@ the prioritized replay buffer (``buffer``), the collector (``collector``), the o
 (``optim``). The reference paper's Algorithm 1 is the loop in ``train.py``.
 """
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 
 import torch
 from omegaconf import DictConfig
@@ -147,22 +148,37 @@ def make_optimizer(cfg: DictConfig, loss: DQNLoss) -> torch.optim.Optimizer:
     return torch.optim.Adam(loss.parameters(), lr=cfg.lr, eps=cfg.eps, fused=True)
 
 
-def demo_margin_loss(
-    loss: DQNLoss, sample: TensorDictBase, demo_key: str, margin: float
-) -> torch.Tensor:
-    """DQfD's large-margin loss (Hester et al. 2018, eq. 2) on the demonstrated actions of a
-    sample: ``mean(max_a [Q(s, a) + margin * (a != a_E)] - Q(s, a_E))`` over the online
-    network, so ``a_E = sample[demo_key]`` ``[N]`` int64 wins by at least ``margin`` unless the
-    TD loss says otherwise. Rows whose demonstrated action the action mask rules out count 0."""
-    net = loss.value_network
-    with loss.value_network_params.to_module(net):
-        values = net(sample.select(*net.in_keys, strict=False).clone(False)).get("action_value")
-    demo = sample.get(demo_key).reshape(-1, 1)
+def demo_margin_loss(values: torch.Tensor, demo: torch.Tensor, margin: float) -> torch.Tensor:
+    """DQfD's large-margin loss (Hester et al. 2018, eq. 2) of the demonstrated actions:
+    ``mean(max_a [Q(s, a) + margin * (a != a_E)] - Q(s, a_E))`` over ``[N, A]`` online action
+    values (masked actions at the lowest float, as ``QValueModule`` writes them), so that
+    ``a_E = demo`` ``[N]`` int64 wins by at least ``margin`` unless the TD loss says otherwise.
+    Rows whose demonstrated action the action mask rules out count 0."""
+    demo = demo.reshape(-1, 1)
     demo_value = values.gather(1, demo).squeeze(1)
     bonus = torch.full_like(values, margin).scatter(1, demo, 0.0)
     gap = (values + bonus).amax(1) - demo_value
     allowed = torch.isfinite(demo_value) & (demo_value > torch.finfo(values.dtype).min / 2)
     return torch.where(allowed, gap, 0.0).mean()
+
+
+@contextmanager
+def online_action_values(loss: DQNLoss, observation: torch.Tensor) -> Iterator[list]:
+    """While open, catch the action values (with their graph) that ``loss``'s online network
+    computes for ``observation``, the sample's own tensor: ``DQNLoss`` evaluates it exactly once,
+    for ``Q(s, a)``, so the margin loss needs no pass of its own (a quarter of an update).
+    Yields the list the values are appended to."""
+    caught = []
+
+    def catch(module, args, output):
+        if output.get(OBSERVATION_KEY) is observation:
+            caught.append(output.get("action_value"))
+
+    handle = loss.value_network.register_forward_hook(catch)
+    try:
+        yield caught
+    finally:
+        handle.remove()
 
 
 @torch.no_grad()
@@ -187,7 +203,8 @@ def learn_step(
 
     ``DQNLoss`` writes the squared TD error; the priority is ``p = |delta|``, so its square root
     goes back to the buffer. ``demo = (key, weight, margin)`` adds ``weight`` times
-    :func:`demo_margin_loss` on the actions stored under ``key``. ``measure_q`` also reports
+    :func:`demo_margin_loss` on the actions stored under ``key``, from the online values the
+    loss computed anyway (:func:`online_action_values`). ``measure_q`` also reports
     the scale of the online network's values on the sample (one more forward pass), the figure
     to hold against the discounted return.
 
@@ -197,11 +214,17 @@ def learn_step(
     """
     sample = buffer.sample()
     figures = {"q_taken": taken_action_value(loss, sample)} if measure_q else {}
-    loss_td = loss(sample)
+    with online_action_values(loss, sample.get(OBSERVATION_KEY)) as values:
+        loss_td = loss(sample)
     total = loss_td["loss"]
     if demo is not None:
         key, weight, margin = demo
-        margin_loss = demo_margin_loss(loss, sample, key, margin)
+        if len(values) != 1 or not values[0].requires_grad:
+            raise RuntimeError(
+                f"DQNLoss evaluated the sampled observation {len(values)} times, expected once "
+                "with gradients (the margin loss reads that pass)"
+            )
+        margin_loss = demo_margin_loss(values[0], sample.get(key), margin)
         total = total + weight * margin_loss
         figures["demo_margin_loss"] = margin_loss.item()
     optimizer.zero_grad(set_to_none=True)
