@@ -179,8 +179,6 @@ def iteration(learner: Learner, cfg: DictConfig, data: TensorDictBase) -> dict[s
     batch = data.numel()
     learner.frames += batch
     learner.greedy.step(batch)
-    if cfg.loss.reward_scale != 1.0:
-        data.set(("next", "reward"), data.get(("next", "reward")) * cfg.loss.reward_scale)
     learner.buffer.extend(data.reshape(-1))
     done = data["next", "done"].squeeze(-1)
     fresh = {}

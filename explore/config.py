@@ -266,9 +266,6 @@ class LossConfig:
     n_steps: int = ranged(1, 1)
     """n-step returns (MultiStep postproc) when > 1"""
     loss_function: str = one_of("l2", ("l1", "l2", "smooth_l1"))
-    reward_scale: float = ranged(1.0, 0.0, low_open=True)
-    """the rewards the learner stores are the env's times this (Q-values, TD errors and
-    demo_margin are in these units; logged episode rewards stay in m^2)"""
     target_update: str = one_of("hard", ("hard", "soft"))
     hard_update_interval: int = ranged(1000, 1)
     """gradient steps between target copies (hard)"""

@@ -272,17 +272,3 @@ def test_save_replay_lets_a_resumed_run_keep_its_buffer(tmp_path):
     other = make_buffer(cfg.buffer, (5, 64, 64), 4, levels=(3, 3, 3, 3, 16))  # 4-bit globals
     with pytest.raises(CheckpointError, match="global: 1366 bytes, expected 2048"):
         load_replay(other, tmp_path / REPLAY_DIR)
-
-
-def test_reward_scale_multiplies_the_stored_rewards_not_the_logged_ones(collected):
-    from train import iteration, make_learner
-
-    cfg = smoke_config("loss.reward_scale=0.1", "init_random_frames=100000")  # no update yet
-    learner = make_learner(cfg, make_env(cfg.env, make_maps(cfg.env), seed=0))
-    batch = collected[:400].clone()
-    reward, area = batch["next", "reward"].clone(), batch["next", "episode_reward"].clone()
-    figures = iteration(learner, cfg, batch.reshape(8, 50))
-    stored = learner.buffer.storage.get(torch.arange(400))
-    torch.testing.assert_close(stored["next", "reward"], 0.1 * reward)
-    done = batch["next", "done"].squeeze(-1)
-    assert figures["train/episode_reward"] == pytest.approx(area[done].mean().item())  # m^2
