@@ -40,6 +40,11 @@ def test_cli_writes_plots_and_tables(tmp_path, capsys):
     main(["--out", str(tmp_path / "out" / "abl"), f"A={a0}", "--level", "coverage_auc=0.3"])
     assert (tmp_path / "out" / "abl_coverage_auc.png").stat().st_size > 0
     assert "| A | 1 | 50,000 | 0.500" in (tmp_path / "out" / "abl_coverage_200.md").read_text()
+    train = tmp_path / "a0" / "dqn" / "scalars" / "train"
+    train.mkdir()
+    (train / "q_taken.csv").write_text("frames,train/q_taken\n1024,0.5\n2048,1.5\n")
+    main(["--out", str(tmp_path / "out" / "q"), f"A={a0}", "--also", "train/q_taken"])
+    assert (tmp_path / "out" / "q_train_q_taken.png").read_bytes()[:4] == b"\x89PNG"
     with pytest.raises(SystemExit, match="METRIC=VALUE"):
         main(["--out", str(tmp_path / "x"), f"A={a0}", "--level", "auc=0.3"])
 

@@ -29,7 +29,8 @@ METRICS = {"coverage_auc": "AUC (mean coverage over 200 steps)", "coverage_200":
 def read_curve(
     run_dir: str | Path, metric: str, experiment: str = "dqn", max_frames: float = np.inf
 ) -> np.ndarray:
-    """``[K, 2]`` float64 ``(frames, value)`` rows of one run's ``eval/<metric>`` log.
+    """``[K, 2]`` float64 ``(frames, value)`` rows of one run's ``eval/<metric>`` log (or of
+    ``<group>/<name>`` for a ``metric`` with a slash, e.g. ``train/q_taken``).
 
     ``run_dir`` is a run's directory (a resumed run continues in its own directory). Runs
     resumed into another directory join them with ``+`` (``runs/a+runs/a_resumed``): their
@@ -41,7 +42,8 @@ def read_curve(
     """
     rows = []
     for part in str(run_dir).split("+"):
-        path = Path(part) / experiment / "scalars" / "eval" / f"{metric}.csv"
+        name = metric if "/" in metric else f"eval/{metric}"
+        path = Path(part) / experiment / "scalars" / f"{name}.csv"
         if not path.is_file():
             if (Path(part) / ".hydra").is_dir() or (Path(part) / experiment).is_dir():
                 raise FileNotFoundError(
@@ -141,8 +143,11 @@ def plot_runs(runs: Mapping[str, Sequence[str | Path]], metric: str, path: Path)
                 frames, values.min(0), values.max(0), color=line.get_color(), alpha=0.2, lw=0
             )
     ax.set_xlabel("frames (env steps, all robots)")
-    ax.set_ylabel(f"greedy {METRICS.get(metric, metric)}, held-out maps")
-    ax.set_ylim(0, 1)
+    if metric in METRICS:
+        ax.set_ylabel(f"greedy {METRICS[metric]}, held-out maps")
+        ax.set_ylim(0, 1)
+    else:
+        ax.set_ylabel(metric)
     ax.grid(alpha=0.3)
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), title="run (seeds)", fontsize=8)
     fig.savefig(path, bbox_inches="tight")  # the legend below the axes, inside the image
@@ -194,6 +199,14 @@ def main(argv: Sequence[str] | None = None) -> None:
         help="count drops below the running best from the first evaluation at VALUE on "
         "(e.g. coverage_auc=0.744, the planner's figure); default: from the first",
     )
+    parser.add_argument(
+        "--also",
+        nargs="*",
+        default=[],
+        metavar="GROUP/NAME",
+        help="training logs to plot as well (e.g. train/q_taken train/td_error): "
+        "<out>_<group>_<name>.png",
+    )
     args = parser.parse_args(argv)
     runs = _parse_runs(args.runs)
     levels = _parse_levels(args.level)
@@ -210,6 +223,8 @@ def main(argv: Sequence[str] | None = None) -> None:
         plot_runs(runs, metric, out.with_name(f"{out.name}_{metric}.png"))
         out.with_name(f"{out.name}_{metric}.md").write_text(table)
         print(table)
+    for metric in args.also:
+        plot_runs(runs, metric, out.with_name(f"{out.name}_{metric.replace('/', '_')}.png"))
 
 
 if __name__ == "__main__":
