@@ -262,13 +262,18 @@ class BufferConfig:
 class LossConfig:
     """``configs/loss/``: ``DQNLoss(double_dqn=True, delay_value=True)`` and its target updates."""
 
-    gamma: float = ranged(0.99, 0.0, 1.0, low_open=True)
+    gamma: float = ranged(0.95, 0.0, 1.0, low_open=True)
+    """discount; 0.95 keeps returns (and the TD noise that scales with them) near 20 m^2, under
+    which greedy action gaps stay resolvable (0.99: returns near 50, see the README's "Learning
+    that holds")"""
     n_steps: int = ranged(1, 1)
     """n-step returns (MultiStep postproc) when > 1"""
     loss_function: str = one_of("l2", ("l1", "l2", "smooth_l1"))
     target_update: str = one_of("hard", ("hard", "soft"))
-    hard_update_interval: int = ranged(1000, 1)
-    """gradient steps between target copies (hard)"""
+    hard_update_interval: int = ranged(100, 1)
+    """gradient steps between target copies (hard): 100 is one copy per 4,267 frames at 24
+    updates per 1,024 frames, so the values converge within about 150k frames (1000 left them
+    climbing after 500k)"""
     soft_update_tau: float = ranged(0.005, 0.0, 1.0, low_open=True)
     """soft"""
     max_grad_norm: float = ranged(10.0, 0.0, low_open=True)

@@ -1,2 +1,2 @@
-# DQNLoss(double_dqn=True, delay_value=True) (explore.config.LossConfig: gamma 0.99, 1-step,
-# l2, hard target copies every 1000 gradient steps, no margin loss).
+# DQNLoss(double_dqn=True, delay_value=True) (explore.config.LossConfig: gamma 0.95, 1-step,
+# l2, hard target copies every 100 gradient steps, no margin loss).
