@@ -1,6 +1,7 @@
 """The typed config schema: compose-time type and key checks, one message per bad value, older
 checkpoints' configs upgraded in one place."""
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -136,8 +137,9 @@ def leaves(tree: dict, prefix: str = "") -> dict:
     return out
 
 
-def test_the_shipped_policys_config_upgrades_keeping_every_value():
-    stored = torch.load(SHIPPED["dqn_houseexpo"], weights_only=True)["config"]
+def test_an_old_policys_config_upgrades_keeping_every_value():
+    # the config stored by the policy shipped before 2026-12-21 (tests/data)
+    stored = json.loads((ROOT / "tests" / "data" / "old_policy_config.json").read_text())
     upgraded = upgrade_config(stored)
     assert OmegaConf.get_type(upgraded) is TrainConfig
     new = leaves(OmegaConf.to_container(upgraded))
@@ -152,6 +154,13 @@ def test_the_shipped_policys_config_upgrades_keeping_every_value():
         "model.kernels",
         "model.strides",
     }
+    assert range_problems(upgraded, TrainConfig) == []
+
+
+def test_the_shipped_policys_config_is_complete_and_in_range():
+    stored = torch.load(SHIPPED["dqn_houseexpo"], weights_only=True)["config"]
+    upgraded = upgrade_config(stored)
+    assert leaves(OmegaConf.to_container(upgraded)) == leaves(stored)
     assert range_problems(upgraded, TrainConfig) == []
 
 

@@ -46,7 +46,13 @@ def test_folded_scale_is_exact_in_values_and_gradients():
 def test_shipped_policy_loads_and_gives_the_plain_networks_q_values():
     state = torch.load(SHIPPED, weights_only=False)
     model = state["config"]["model"]
-    net = QNetwork(7, channels=tuple(model["channels"]), hidden=model["hidden"])
+    net = QNetwork(
+        7,
+        channels=tuple(model["channels"]),
+        kernels=tuple(model["kernels"]),
+        strides=tuple(model["strides"]),
+        hidden=model["hidden"],
+    )
     prefix = "module.0.module."  # the QValueActor's TensorDictModule around the network
     net.load_state_dict({k.removeprefix(prefix): v for k, v in state["q_network"].items()})
     assert net.trunk[0].weight.is_contiguous(memory_format=torch.channels_last)
