@@ -1,4 +1,4 @@
-# The shipped kind of policy (explore/policies/dqn_houseexpo.md) with the strong planner's hint:
+# The shipped policy's config (explore/policies/dqn_houseexpo.md), with the strong planner's hint:
 #   python train.py --config-name hinted [key=value ...]
 # HouseExpo's train split (without the validation list), the frontier field and its progress
 # reward, the nearest_frontier planner's action as an observed channel and as the demonstration
