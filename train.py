@@ -190,14 +190,9 @@ def iteration(learner: Learner, cfg: DictConfig, data: TensorDictBase) -> dict[s
         demo = None  # DQfD margin loss on the planner's actions
         if cfg.loss.demo_weight > 0:
             demo = (PLANNER_ACTION_KEY, cfg.loss.demo_weight, cfg.loss.demo_margin)
-        for update in range(cfg.updates_per_batch):
+        for _ in range(cfg.updates_per_batch):
             step = learn_step(
-                learner.buffer,
-                learner.loss,
-                learner.optimizer,
-                cfg.loss.max_grad_norm,
-                demo,
-                measure_q=update == cfg.updates_per_batch - 1,  # once per batch
+                learner.buffer, learner.loss, learner.optimizer, cfg.loss.max_grad_norm, demo
             )
             learner.target_updater.step()
             learner.updates += 1

@@ -80,7 +80,7 @@ def test_learn_step_writes_the_absolute_double_dqn_td_error_as_priority():
 
     optimizer = make_optimizer(OmegaConf.create({"lr": 1e-2, "eps": 1e-8}), loss)
     buffer.set_rng(torch.Generator().manual_seed(0))  # else the sampler draws from numpy's
-    figures = learn_step(buffer, loss, optimizer, max_grad_norm=10.0, measure_q=True)
+    figures = learn_step(buffer, loss, optimizer, max_grad_norm=10.0)
 
     index = sampled[0]["index"]
     batch = data[index]

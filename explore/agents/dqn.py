@@ -11,7 +11,6 @@ from contextlib import contextmanager
 
 import torch
 from omegaconf import DictConfig
-from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import TensorDictPrioritizedReplayBuffer
@@ -181,49 +180,38 @@ def online_action_values(loss: DQNLoss, observation: torch.Tensor) -> Iterator[l
         handle.remove()
 
 
-@torch.no_grad()
-def taken_action_value(loss: DQNLoss, sample: TensorDictBase) -> float:
-    """Mean online ``Q(s, a)`` over a sample's stored actions ``a``, in reward units."""
-    net = loss.value_network
-    with loss.value_network_params.to_module(net):
-        values = net(sample.select(*net.in_keys, strict=False).clone(False)).get("action_value")
-    action = sample.get("action").reshape(-1, 1)
-    return values.gather(1, action).mean().item()
-
-
 def learn_step(
     buffer: TensorDictPrioritizedReplayBuffer,
     loss: DQNLoss,
     optimizer: torch.optim.Optimizer,
     max_grad_norm: float,
     demo: tuple[str, float, float] | None = None,
-    measure_q: bool = False,
 ) -> dict[str, float]:
     """One gradient step of Algorithm 1: sample, Double DQN loss, clipped step, priorities.
 
     ``DQNLoss`` writes the squared TD error; the priority is ``p = |delta|``, so its square root
     goes back to the buffer. ``demo = (key, weight, margin)`` adds ``weight`` times
-    :func:`demo_margin_loss` on the actions stored under ``key``, from the online values the
-    loss computed anyway (:func:`online_action_values`). ``measure_q`` also reports
-    the scale of the online network's values on the sample (one more forward pass), the figure
-    to hold against the discounted return.
+    :func:`demo_margin_loss` on the actions stored under ``key``. Both it and ``q_taken`` read
+    the online values the loss computed anyway (:func:`online_action_values`).
 
     Returns:
-        loss, mean |TD error| and gradient norm of the step (and the margin loss with ``demo``;
-        ``q_taken``, the mean ``Q(s, a)`` of the stored actions, with ``measure_q``).
+        loss, mean |TD error|, gradient norm and ``q_taken`` (the mean online ``Q(s, a)`` of the
+        stored actions before the step, to hold against the discounted return) of the step, and
+        the margin loss with ``demo``.
     """
     sample = buffer.sample()
-    figures = {"q_taken": taken_action_value(loss, sample)} if measure_q else {}
     with online_action_values(loss, sample.get(OBSERVATION_KEY)) as values:
         loss_td = loss(sample)
     total = loss_td["loss"]
+    if len(values) != 1 or not values[0].requires_grad:
+        raise RuntimeError(
+            f"DQNLoss evaluated the sampled observation {len(values)} times, expected once "
+            "with gradients (the margin loss and q_taken read that pass)"
+        )
+    taken = values[0].detach().gather(1, sample.get("action").reshape(-1, 1))
+    figures = {"q_taken": taken.mean().item()}
     if demo is not None:
         key, weight, margin = demo
-        if len(values) != 1 or not values[0].requires_grad:
-            raise RuntimeError(
-                f"DQNLoss evaluated the sampled observation {len(values)} times, expected once "
-                "with gradients (the margin loss reads that pass)"
-            )
         margin_loss = demo_margin_loss(values[0], sample.get(key), margin)
         total = total + weight * margin_loss
         figures["demo_margin_loss"] = margin_loss.item()

@@ -11,7 +11,7 @@ planner's figure), each as mean and standard deviation over seeds.
 
     python -m explore.evaluation.training_curves --out docs/results/ablation \\
         Baseline=runs/base_s0,runs/base_s1 "+ global observation"=runs/glob_s0 ...
-    python -m explore.evaluation.training_curves outputs/2026-01-01/00-00-00 --out curves \
+    python -m explore.evaluation.training_curves outputs/2026-01-01/00-00-00 --out curves \\
         --level coverage_auc=0.744
 """
 
