@@ -4,6 +4,7 @@
     python train.py env=houseexpo total_frames=2_000_000
     python train.py env.global_map=false env.apf.lambda_=1.0   # the reference paper's variants
     python train.py resume=checkpoints/last.pt       # continue a run
+    python train.py --config-name hinted init_from=dqn_houseexpo   # fine-tune a policy
 
 Collect with TorchRL's collector, extend the prioritized buffer, sample, Double DQN loss,
 gradient step, write |TD error| back as priorities, update the target, anneal epsilon and beta,
@@ -38,6 +39,7 @@ from tqdm.contrib.logging import logging_redirect_tqdm
 from explore.agents.checkpoint import (
     REPLAY_DIR,
     load_checkpoint,
+    load_initial_weights,
     load_replay,
     save_checkpoint,
     save_replay,
@@ -63,6 +65,7 @@ from explore.pipeline import (
     observation_levels,
     planner_hint_channel,
 )
+from explore.policies import resolve_policy
 
 logger = logging.getLogger("train")
 
@@ -85,8 +88,13 @@ class Learner:
 
 
 def make_learner(cfg: DictConfig, env: EnvBase) -> Learner:
-    """A fresh learner for the observations and actions of ``env``."""
+    """A fresh learner for the observations and actions of ``env``; with ``cfg.init_from``
+    (and no ``cfg.resume``, which restores its own weights) its online and target networks
+    start from that checkpoint's or policy's online network."""
     actor = make_q_actor(cfg.model, env)
+    if cfg.init_from is not None and cfg.resume is None:
+        actor.load_state_dict(load_initial_weights(resolve_policy(cfg.init_from), cfg))
+        logger.info("online and target networks start from %s", cfg.init_from)
     explorer, greedy = make_explorer(cfg.exploration, actor, env)
     loss, target_updater = make_loss(cfg.loss, actor)
     observation_shape = tuple(env.observation_spec[OBSERVATION_KEY].shape[-3:])

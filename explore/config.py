@@ -361,6 +361,10 @@ class TrainConfig:
     resume: str | None = None
     """path of a checkpoint to continue from; the run continues in that checkpoint's run
     directory (``hydra.run.dir`` says otherwise)"""
+    init_from: str | None = None
+    """a checkpoint, exported policy or shipped policy name whose online Q-network both networks
+    of a new run start from (fine-tuning; its model and observation settings must match);
+    optimiser, epsilon, counters and buffer start fresh. Ignored with ``resume``."""
 
 
 # ---------------------------------------------------------------------- eval.py groups
@@ -610,6 +614,13 @@ def train_config_problems(cfg: DictConfig) -> list[str]:
         )
     if cfg.resume is not None and not Path(cfg.resume).is_file():
         problems.append(f"resume={cfg.resume!r}: no such checkpoint file")
+    if cfg.init_from is not None:
+        from explore.policies import resolve_policy  # imports the pipeline, which imports this
+
+        try:
+            resolve_policy(cfg.init_from)
+        except FileNotFoundError as error:
+            problems.append(f"init_from={cfg.init_from!r}: {error}")
     return problems
 
 

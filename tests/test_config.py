@@ -73,6 +73,7 @@ def test_a_misspelt_key_or_a_wrong_type_fails_at_compose_time(override):
         ("env.apf.xi=0", "env.apf: "),
         ("env.frontier_field.progress_coef=1", "progress_coef > 0 needs env.frontier_field"),
         ("resume=/nonexistent/last.pt", "resume='/nonexistent/last.pt': no such checkpoint"),
+        ("init_from=dqn_mars", "init_from='dqn_mars': policy 'dqn_mars' is neither a shipped"),
     ],
 )
 def test_each_impossible_value_gets_its_own_message(override, message):
@@ -151,6 +152,7 @@ def test_an_old_policys_config_upgrades_keeping_every_value():
         "env.planner_hint.planner",
         "eval.steps",
         "logger.project",
+        "init_from",
         "model.kernels",
         "model.strides",
     }
@@ -160,7 +162,10 @@ def test_an_old_policys_config_upgrades_keeping_every_value():
 def test_the_shipped_policys_config_is_complete_and_in_range():
     stored = torch.load(SHIPPED["dqn_houseexpo"], weights_only=True)["config"]
     upgraded = upgrade_config(stored)
-    assert leaves(OmegaConf.to_container(upgraded)) == leaves(stored)
+    new = leaves(OmegaConf.to_container(upgraded))
+    assert leaves(stored).items() <= new.items()
+    assert new.keys() - leaves(stored).keys() <= {"init_from"}  # added after it was trained
+    assert upgraded.init_from is None
     assert range_problems(upgraded, TrainConfig) == []
 
 

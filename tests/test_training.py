@@ -85,6 +85,38 @@ def test_checkpoint_of_another_network_is_refused(tmp_path):
         load_checkpoint(path, smoke_config("model.hidden=64"))
 
 
+def _policy_file(tmp_path, cfg):
+    """An exported policy of ``cfg``'s network with random weights, and those weights."""
+    from explore.agents.checkpoint import POLICY_FORMAT
+
+    env = make_env(cfg.env, make_maps(cfg.env), seed=0)
+    weights = {k: torch.randn_like(v) for k, v in make_q_actor(cfg.model, env).state_dict().items()}
+    state = {"format": POLICY_FORMAT, "q_network": weights, "config": OmegaConf.to_container(cfg)}
+    return save_checkpoint(tmp_path / "policy.pt", state), weights, env
+
+
+def test_init_from_starts_both_networks_from_the_policy_and_nothing_else(tmp_path):
+    from train import make_learner
+
+    path, weights, env = _policy_file(tmp_path, smoke_config())
+    learner = make_learner(smoke_config(f"init_from={path}"), env)
+    assert all(torch.equal(v, weights[k]) for k, v in learner.actor.state_dict().items())
+    online = learner.loss.value_network_params.flatten_keys()
+    target = learner.loss.target_value_network_params.flatten_keys()
+    assert all(torch.equal(online[k], target[k]) for k in online.keys())
+    assert learner.frames == learner.updates == 0 and len(learner.buffer) == 0
+    fresh = make_learner(smoke_config(), env)
+    assert not any(torch.equal(v, weights[k]) for k, v in fresh.actor.state_dict().items())
+
+
+def test_init_from_a_policy_of_another_network_names_the_mismatch(tmp_path):
+    from train import make_learner
+
+    path, _, env = _policy_file(tmp_path, smoke_config())
+    with pytest.raises(CheckpointError, match=r"init_from: .* model"):
+        make_learner(smoke_config(f"init_from={path}", "model.hidden=64"), env)
+
+
 def test_failed_checkpoint_write_keeps_the_previous_one(tmp_path, monkeypatch):
     path = save_checkpoint(tmp_path / "c.pt", {"frames": 1})
 

@@ -128,6 +128,31 @@ def _upgraded(state: dict[str, Any], path: Path) -> dict[str, Any]:
     return state
 
 
+def online_weights(state: dict[str, Any], path: str | Path) -> dict[str, torch.Tensor]:
+    """The online Q-network's weights (a ``QValueActor`` state dict) of a
+    :func:`read_checkpoint` result of either kind, read from the file at ``path``."""
+    if is_exported_policy(state):
+        return state["q_network"]
+    prefix = "value_network_params."
+    weights = {k[len(prefix) :]: v for k, v in state["loss"].items() if k.startswith(prefix)}
+    if not weights:
+        raise CheckpointError(f"{path}: no online Q-network weights in its loss state")
+    return weights
+
+
+def _check_shapes(state: dict[str, Any], cfg: DictConfig, path: str | Path, use: str) -> None:
+    """Raise a :class:`CheckpointError` naming every :data:`SHAPE_KEYS` entry where the file's
+    config and ``cfg`` differ; ``use`` (the config key that names the file) starts the message."""
+    stored, expected = shape_config(OmegaConf.create(state["config"])), shape_config(cfg)
+    mismatched = [
+        f"{key}: checkpoint {stored[key]!r}, config {expected[key]!r}"
+        for key in SHAPE_KEYS
+        if stored[key] != expected[key]
+    ]
+    if mismatched:
+        raise CheckpointError(f"{use}: {path} does not match the config: " + "; ".join(mismatched))
+
+
 def load_checkpoint(path: str | Path, cfg: DictConfig) -> dict[str, Any]:
     """:func:`read_checkpoint` a training checkpoint to resume the run of ``cfg`` from.
 
@@ -142,15 +167,22 @@ def load_checkpoint(path: str | Path, cfg: DictConfig) -> dict[str, Any]:
             f"resume: {path} is an exported policy (weights only); resume from a train.py "
             f"checkpoint (checkpoints/last.pt)"
         )
-    stored, expected = shape_config(OmegaConf.create(state["config"])), shape_config(cfg)
-    mismatched = [
-        f"{key}: checkpoint {stored[key]!r}, config {expected[key]!r}"
-        for key in SHAPE_KEYS
-        if stored[key] != expected[key]
-    ]
-    if mismatched:
-        raise CheckpointError(f"resume: {path} does not match the config: " + "; ".join(mismatched))
+    _check_shapes(state, cfg, path, "resume")
     return state
+
+
+def load_initial_weights(path: str | Path, cfg: DictConfig) -> dict[str, torch.Tensor]:
+    """The online Q-network weights of a checkpoint or exported policy, for a new run of
+    ``cfg`` to start from (``init_from=``: fine-tuning).
+
+    Raises:
+        FileNotFoundError: no file at ``path``.
+        CheckpointError: not a checkpoint or policy file, or made with a different network or
+            observation shape (each mismatched entry named).
+    """
+    state = read_checkpoint(path)
+    _check_shapes(state, cfg, path, "init_from")
+    return online_weights(state, path)
 
 
 REPLAY_DIR = "replay"

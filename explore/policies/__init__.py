@@ -22,10 +22,11 @@ from explore.agents.checkpoint import (
     POLICY_FORMAT,
     CheckpointError,
     is_exported_policy,
+    online_weights,
     read_checkpoint,
     save_checkpoint,
 )
-from explore.agents.dqn import make_loss, make_q_actor
+from explore.agents.dqn import make_q_actor
 from explore.config import OBSERVATION_SETTINGS
 from explore.maps import MapSet
 from explore.pipeline import eval_env_config, load_maps, make_env
@@ -78,12 +79,7 @@ def load_q_actor(
         logger.warning("%s was trained with other simulator settings: %s", path, trained_sim)
     env_obj = make_env(env, maps, keep_belief=True, **env_kwargs)
     actor = make_q_actor(trained.model, env_obj)
-    if is_exported_policy(state):
-        actor.load_state_dict(state["q_network"])
-    else:
-        loss, _ = make_loss(trained.loss, actor)
-        loss.load_state_dict(state["loss"])
-        loss.value_network_params.to_module(actor)  # the online network's weights
+    actor.load_state_dict(online_weights(state, path))
     return actor.eval(), env_obj
 
 
@@ -128,13 +124,9 @@ def export_policy(checkpoint: str | Path, out: str | Path) -> Path:
     state = read_checkpoint(checkpoint)
     if is_exported_policy(state):
         raise CheckpointError(f"{checkpoint} is already an exported policy")
-    prefix = "value_network_params."
-    weights = {k[len(prefix) :]: v for k, v in state["loss"].items() if k.startswith(prefix)}
-    if not weights:
-        raise CheckpointError(f"{checkpoint}: no online Q-network weights in its loss state")
     policy = {
         "format": POLICY_FORMAT,
-        "q_network": weights,
+        "q_network": online_weights(state, checkpoint),
         "config": state["config"],
         "frames": state.get("frames"),
         "updates": state.get("updates"),
