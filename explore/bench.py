@@ -15,7 +15,9 @@ Figures (one JSON object on stdout, progress on stderr):
   policy's), ``full_env_nearest_hint`` with ``nearest_frontier`` as the hint's planner.
 * ``training``: the default ``configs/train.yaml`` loop (collector, prioritized replay,
   Double DQN updates) for a few batches after warm-up: frames collected per second (collection
-  only), gradient updates per second, and replay bytes per stored transition.
+  only), gradient updates per second, the milliseconds of an update and of sampling (and
+  unpacking) one batch alone, and replay bytes per stored transition; ``--train-overrides``
+  measures it for another config (``model=qnet_small``).
 
 The default is a quick pass (a few minutes on a 2-core CPU); ``--full`` measures every batch size
 over more steps. JSON goes to stdout alone (and to ``--out FILE``); progress and logs go to
@@ -138,9 +140,10 @@ def bench_full_env(num: int, steps: int, device: str, overrides: tuple[str, ...]
     return result
 
 
-def bench_training(batches: int) -> dict:
-    """Collection frames/s, gradient updates/s and replay bytes/transition at the defaults."""
-    cfg = _train_config([])
+def bench_training(batches: int, overrides: tuple[str, ...] = ()) -> dict:
+    """Collection frames/s, gradient updates/s, the share of an update spent sampling (and
+    unpacking) the batch, and replay bytes/transition at the defaults plus ``overrides``."""
+    cfg = _train_config(list(overrides))
     maps = make_maps(cfg.env, "train")
     env = make_env(cfg.env, maps, seed=0)
     actor = make_q_actor(cfg.model, env)
@@ -166,16 +169,23 @@ def bench_training(batches: int) -> dict:
         buffer.extend(data.reshape(-1))
         start = time.perf_counter()
     collector.shutdown()
-    update_times = []
+    update_times, sample_times = [], []
     for _ in range(cfg.updates_per_batch * batches):
         t0 = time.perf_counter()
         learn_step(buffer, loss, optimizer, cfg.loss.max_grad_norm)
-        update_times.append(time.perf_counter() - t0)
+        t1 = time.perf_counter()
+        buffer.sample()
+        update_times.append(t1 - t0)
+        sample_times.append(time.perf_counter() - t1)
     stored = buffer.storage.get(torch.arange(len(buffer)))
     result = {
         "collect_frames_per_s": round(frames / collect_s),
         "updates_per_s": round(len(update_times) / sum(update_times), 2),
+        "update_ms": round(sum(update_times) / len(update_times) * 1e3, 2),
+        "sample_ms": round(sum(sample_times) / len(sample_times) * 1e3, 2),
+        "sample_share_of_update": round(sum(sample_times) / sum(update_times), 3),
         "batch_size": cfg.buffer.batch_size,
+        "overrides": list(overrides),
         "replay_bytes_per_transition": round(bytes_per_transition(stored)),
         "num_envs": cfg.env.num_envs,
     }
@@ -210,6 +220,12 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--kernel", choices=KERNELS, default="auto", help="base env step kernel")
     parser.add_argument("--full-env-batch", type=int, default=256)
     parser.add_argument("--train-batches", type=int, default=None, help="0 skips the training loop")
+    parser.add_argument(
+        "--train-overrides",
+        nargs="*",
+        default=[],
+        help="config overrides of the training loop's figure, e.g. model=qnet_small",
+    )
     parser.add_argument("--out", type=Path, default=None, help="also write the JSON here")
     args = parser.parse_args(argv)
     preset = FULL if args.full else QUICK
@@ -244,7 +260,7 @@ def main(argv: list[str] | None = None) -> dict:
         },
     }
     if train_batches:
-        report["training"] = bench_training(train_batches)
+        report["training"] = bench_training(train_batches, tuple(args.train_overrides))
     text = json.dumps(report, indent=2)
     if args.out is not None:
         args.out.write_text(text + "\n")

@@ -1,0 +1,10 @@
+# A cheaper trunk for CPU training: 8 / 16 / 32 channels, a 3x3 / 2 second convolution and a
+# 128-wide hidden layer (437k multiply-adds per observation, 2.7x fewer than qnet.yaml's).
+# Select it with `model=qnet_small`; README "Benchmarks" has its learner speed and its AUC.
+defaults:
+  - qnet
+  - _self_
+
+channels: [8, 16, 32]
+kernels: [4, 3, 3]
+hidden: 128
