@@ -71,8 +71,10 @@ def test_a_channels_last_input_gives_the_same_q_values_as_an_nchw_one():
         assert net(obs[None]).shape == (1, 32, 3)  # leading batch dimensions
 
 
-@pytest.mark.parametrize(("group", "side"), [("qnet", 4), ("qnet_nature", 8)])
-def test_model_configs_build_their_first_convolution(group, side):
+@pytest.mark.parametrize(
+    ("group", "first"), [("qnet", (16, 4)), ("qnet_nature", (16, 8)), ("qnet_small", (8, 4))]
+)
+def test_model_configs_build_their_first_convolution(group, first):
     with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
         cfg = compose(config_name="train", overrides=[f"model={group}"])
     validate_train_config(cfg)
@@ -83,7 +85,9 @@ def test_model_configs_build_their_first_convolution(group, side):
         strides=tuple(cfg.model.strides),
         hidden=cfg.model.hidden,
     )
-    assert net.trunk[0].weight.shape == (16, 5, side, side) and net.trunk[0].stride == (4, 4)
+    channels, side = first
+    assert net.trunk[0].weight.shape == (channels, 5, side, side)
+    assert net.trunk[0].stride == (4, 4)
     obs = observations(5)
     with torch.no_grad():
         torch.testing.assert_close(net(obs), plain_q_values(net, obs), rtol=1e-5, atol=1e-5)
