@@ -17,6 +17,7 @@ from torchrl.collectors import Collector
 from torchrl.data.postprocs import MultiStep
 
 from explore.agents.checkpoint import (
+    POLICY_FORMAT,
     REPLAY_DIR,
     CheckpointError,
     load_checkpoint,
@@ -87,8 +88,6 @@ def test_checkpoint_of_another_network_is_refused(tmp_path):
 
 def _policy_file(tmp_path, cfg):
     """An exported policy of ``cfg``'s network with random weights, and those weights."""
-    from explore.agents.checkpoint import POLICY_FORMAT
-
     env = make_env(cfg.env, make_maps(cfg.env), seed=0)
     weights = {k: torch.randn_like(v) for k, v in make_q_actor(cfg.model, env).state_dict().items()}
     state = {"format": POLICY_FORMAT, "q_network": weights, "config": OmegaConf.to_container(cfg)}
