@@ -46,6 +46,7 @@ from explore.agents.checkpoint import (
 )
 from explore.agents.dqn import (
     learn_step,
+    learning_rate,
     linear_schedule,
     make_buffer,
     make_collector,
@@ -53,6 +54,7 @@ from explore.agents.dqn import (
     make_loss,
     make_optimizer,
     make_q_actor,
+    set_learning_rate,
 )
 from explore.contract import COVERAGE_KEY, EPISODE_REWARD_KEY, OBSERVATION_KEY, PLANNER_ACTION_KEY
 from explore.evaluation.metrics import coverage_at, coverage_auc
@@ -195,6 +197,9 @@ def iteration(learner: Learner, cfg: DictConfig, data: TensorDictBase) -> dict[s
         fresh["train/episode_reward"] = data["next", EPISODE_REWARD_KEY][done].mean().item()
     refill = learner.buffer.batch_size * 4  # a resumed run refills its empty buffer first
     if learner.frames >= cfg.init_random_frames and len(learner.buffer) >= refill:
+        lr = learning_rate(cfg.optim, learner.frames, cfg.total_frames)
+        set_learning_rate(learner.optimizer, lr)
+        fresh["train/lr"] = lr
         demo = None  # DQfD margin loss on the planner's actions
         if cfg.loss.demo_weight > 0:
             demo = (PLANNER_ACTION_KEY, cfg.loss.demo_weight, cfg.loss.demo_margin)

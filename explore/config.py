@@ -289,6 +289,11 @@ class OptimConfig:
 
     lr: float = ranged(2.5e-4, 0.0, low_open=True)
     eps: float = ranged(1.5e-4, 0.0, low_open=True)
+    lr_end: float | None = ranged(None, 0.0, low_open=True)
+    """anneal the learning rate linearly from ``lr`` to ``lr_end`` over ``lr_annealing_frames``
+    frames collected, then hold it (null: ``lr`` throughout)"""
+    lr_annealing_frames: int | None = ranged(None, 1)
+    """null: the run's ``total_frames``"""
 
 
 @dataclass

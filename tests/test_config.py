@@ -58,6 +58,7 @@ def test_a_misspelt_key_or_a_wrong_type_fails_at_compose_time(override):
         ("updates_per_batch=0", "updates_per_batch=0 must be >= 1"),
         ("init_random_frames=-1", "init_random_frames=-1 must be >= 0"),
         ("optim.lr=-0.001", "optim.lr=-0.001 must be > 0"),
+        ("optim.lr_end=0", "optim.lr_end=0.0 must be > 0"),
         ("buffer.alpha=2", "buffer.alpha=2.0 must be in [0, 1]"),
         ("loss.gamma=0", "loss.gamma=0.0 must be in (0, 1]"),
         ("model.channels=[16,0,32]", "model.channels=[16, 0, 32] must be >= 1"),
@@ -155,6 +156,8 @@ def test_an_old_policys_config_upgrades_keeping_every_value():
         "init_from",
         "model.kernels",
         "model.strides",
+        "optim.lr_annealing_frames",
+        "optim.lr_end",
     }
     assert range_problems(upgraded, TrainConfig) == []
 
@@ -164,8 +167,9 @@ def test_the_shipped_policys_config_is_complete_and_in_range():
     upgraded = upgrade_config(stored)
     new = leaves(OmegaConf.to_container(upgraded))
     assert leaves(stored).items() <= new.items()
-    assert new.keys() - leaves(stored).keys() <= {"init_from"}  # added after it was trained
-    assert upgraded.init_from is None
+    added_since = {"init_from", "optim.lr_end", "optim.lr_annealing_frames"}
+    assert new.keys() - leaves(stored).keys() <= added_since  # added after it was trained
+    assert upgraded.init_from is None and upgraded.optim.lr_end is None
     assert range_problems(upgraded, TrainConfig) == []
 
 

@@ -138,9 +138,12 @@ def _run_train(cfg, run_dir):
 
 @pytest.mark.slow
 def test_smoke_training_runs_then_resumes_from_its_checkpoint(tmp_path):
-    cfg = smoke_config(f"checkpoint.dir={tmp_path}")
+    # the learning rate anneals from 2.5e-4 to 1e-5 over 4096 frames, across the resume
+    annealed = ["optim.lr_end=1e-5", "optim.lr_annealing_frames=4096"]
+    cfg = smoke_config(f"checkpoint.dir={tmp_path}", *annealed)
     figures = _run_train(cfg, tmp_path)
     assert 0.0 < figures["eval/coverage_200"] <= 1.0
+    assert figures["train/lr"] == pytest.approx(2.5e-4 - (2.5e-4 - 1e-5) * 2048 / 4096)
     state = torch.load(tmp_path / "last.pt", weights_only=True)
     assert state["frames"] == cfg.total_frames and state["updates"] > 0
     resumed = smoke_config(
@@ -148,10 +151,14 @@ def test_smoke_training_runs_then_resumes_from_its_checkpoint(tmp_path):
         f"resume={tmp_path / 'last.pt'}",
         "total_frames=2560",
         "loss.n_steps=3",  # a checkpoint does not fix the return horizon
+        *annealed,
     )
-    _run_train(resumed, tmp_path)
+    figures = _run_train(resumed, tmp_path)
     state = torch.load(tmp_path / "last.pt", weights_only=True)
     assert state["frames"] == 2560
+    assert state["optimizer"]["param_groups"][0]["lr"] == pytest.approx(
+        2.5e-4 - (2.5e-4 - 1e-5) * 2560 / 4096
+    )
 
 
 @pytest.mark.slow

@@ -147,6 +147,23 @@ def make_optimizer(cfg: DictConfig, loss: DQNLoss) -> torch.optim.Optimizer:
     return torch.optim.Adam(loss.parameters(), lr=cfg.lr, eps=cfg.eps, fused=True)
 
 
+def learning_rate(cfg: DictConfig, frames: int, total_frames: int) -> float:
+    """The ``optim`` config's learning rate once ``frames`` frames have been collected: ``lr``,
+    or with ``lr_end`` linear from ``lr`` to ``lr_end`` over ``lr_annealing_frames`` (null: the
+    run's ``total_frames``), then ``lr_end``. A function of the frame count alone, so a resumed
+    run continues on the same schedule."""
+    if cfg.lr_end is None:
+        return cfg.lr
+    duration = cfg.lr_annealing_frames or total_frames
+    return linear_schedule(cfg.lr, cfg.lr_end, duration, frames)
+
+
+def set_learning_rate(optimizer: torch.optim.Optimizer, lr: float) -> None:
+    """Give every parameter group of ``optimizer`` the learning rate ``lr``."""
+    for group in optimizer.param_groups:
+        group["lr"] = lr
+
+
 def demo_margin_loss(values: torch.Tensor, demo: torch.Tensor, margin: float) -> torch.Tensor:
     """DQfD's large-margin loss (Hester et al. 2018, eq. 2) of the demonstrated actions:
     ``mean(max_a [Q(s, a) + margin * (a != a_E)] - Q(s, a_E))`` over ``[N, A]`` online action
