@@ -3,7 +3,13 @@
 import numpy as np
 import pytest
 
-from explore.evaluation.training_curves import largest_drop, main, read_curve, summarise_runs
+from explore.evaluation.training_curves import (
+    largest_drop,
+    main,
+    markdown_at,
+    read_curve,
+    summarise_runs,
+)
 
 
 def fake_run(root, name, values, metric="coverage_auc"):
@@ -25,6 +31,16 @@ def test_seeds_are_grouped_final_and_best_are_their_mean(tmp_path):
     assert rows[0]["best_mean"] == pytest.approx(0.5)  # (0.5 + 0.5) / 2
     assert rows[1]["final_mean"] == pytest.approx(0.6) and rows[1]["final_std"] == 0
     assert rows[0]["drop_mean"] == pytest.approx(0.1)  # a0 fell 0.5 -> 0.3, a1 never fell
+
+
+def test_the_table_at_frame_counts_takes_each_seeds_latest_evaluation(tmp_path):
+    a0 = fake_run(tmp_path, "a0", [0.1, 0.5, 0.3])  # 25k, 50k, 75k
+    a1 = fake_run(tmp_path, "a1", [0.2, 0.4])  # stopped at 50k
+    table = markdown_at({"A": [a0, a1]}, "coverage_auc", [30_000, 75_000, 100_000])
+    row = table.splitlines()[2]
+    assert row == "| A | 0.150 ± 0.050 | 0.300 ± 0.000 (1 of 2) | - |"
+    main(["--out", str(tmp_path / "abl"), f"A={a0},{a1}", "--at", "30000"])
+    assert "0.150 ± 0.050" in (tmp_path / "abl_coverage_auc.md").read_text()
 
 
 def test_the_largest_drop_counts_from_the_first_evaluation_at_the_level():

@@ -7,12 +7,13 @@ end) through TorchRL's CSV logger, under ``<run>/<experiment>/scalars/eval/<name
 run per seed), plots each label's mean over seeds against frames with the seeds' range as a
 band, and tabulates, per label, the final and the best evaluation and the largest drop below the
 running best (:func:`largest_drop`; counted from the first evaluation at a ``--level``, e.g. the
-planner's figure), each as mean and standard deviation over seeds.
+planner's figure), each as mean and standard deviation over seeds; with ``--at``, also the
+mean and standard deviation over seeds at chosen frame counts (:func:`markdown_at`).
 
     python -m explore.evaluation.training_curves --out docs/results/ablation \\
         Baseline=runs/base_s0,runs/base_s1 "+ global observation"=runs/glob_s0 ...
     python -m explore.evaluation.training_curves outputs/2026-01-01/00-00-00 --out curves \\
-        --level coverage_auc=0.744
+        --level coverage_auc=0.744 --at 250000,500000,1000000
 """
 
 import argparse
@@ -131,6 +132,37 @@ def markdown(rows: Sequence[dict], metric: str) -> str:
     return "\n".join(lines) + "\n"
 
 
+def value_at(curve: np.ndarray, frames: float) -> float:
+    """A run's latest evaluation at or before ``frames`` (``nan`` before its first one).
+    ``curve``: :func:`read_curve`."""
+    before = curve[curve[:, 0] <= frames]
+    return float(before[-1, 1]) if before.size else float("nan")
+
+
+def markdown_at(runs: Mapping[str, Sequence[str | Path]], metric: str, at: Sequence[int]) -> str:
+    """Per label, the mean ± std over seeds of each seed's latest evaluation at or before each
+    frame count of ``at`` (:func:`value_at`), as a Markdown table; a seed whose run stopped
+    before a frame count leaves that cell out of the mean (``n`` of ``seeds`` shown)."""
+    name = METRICS.get(metric, metric)
+    header = " | ".join(f"{frames:,}" for frames in at)
+    lines = [f"| run ({name} at frames) | {header} |", "|---|" + "---|" * len(at)]
+    for label, dirs in runs.items():
+        curves = [read_curve(d, metric) for d in dirs]
+        cells = []
+        for frames in at:
+            reached = [value_at(c, frames) for c in curves if c[-1, 0] >= frames]
+            if not reached:
+                cells.append("-")
+                continue
+            values = np.array(reached)
+            cell = f"{values.mean():.3f} ± {values.std():.3f}"
+            if len(reached) < len(curves):
+                cell += f" ({len(reached)} of {len(curves)})"
+            cells.append(cell)
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def plot_runs(runs: Mapping[str, Sequence[str | Path]], metric: str, path: Path) -> None:
     """Mean over seeds against frames per label, the seeds' min-max as a band (PNG)."""
     fig = Figure(figsize=(7, 4.5), dpi=120)
@@ -200,6 +232,13 @@ def main(argv: Sequence[str] | None = None) -> None:
         "(e.g. coverage_auc=0.744, the planner's figure); default: from the first",
     )
     parser.add_argument(
+        "--at",
+        type=lambda text: [int(float(f)) for f in text.split(",")],
+        default=[],
+        metavar="FRAMES[,FRAMES...]",
+        help="also tabulate each run's mean ± std over seeds at these frame counts",
+    )
+    parser.add_argument(
         "--also",
         nargs="*",
         default=[],
@@ -214,6 +253,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     try:
         tables = {
             m: markdown(summarise_runs(runs, m, args.max_frames, levels.get(m, -np.inf)), m)
+            + (f"\n{markdown_at(runs, m, args.at)}" if args.at else "")
             for m in METRICS
         }
     except (FileNotFoundError, ValueError) as error:
