@@ -58,7 +58,7 @@ from explore.agents.dqn import (
 )
 from explore.contract import COVERAGE_KEY, EPISODE_REWARD_KEY, OBSERVATION_KEY, PLANNER_ACTION_KEY
 from explore.evaluation.metrics import coverage_at, coverage_auc
-from explore.evaluation.protocol import run_episodes
+from explore.evaluation.protocol import EpisodeCurves, run_episodes
 from explore.memory import keep_freed_memory, peak_rss_gb
 from explore.pipeline import (
     eval_env_config,
@@ -169,9 +169,15 @@ def make_eval_env(cfg: DictConfig) -> EnvBase:
 
 
 def evaluate(learner: Learner, cfg: DictConfig, env: EnvBase) -> dict[str, float]:
-    """Greedy episodes on the held-out maps; ``best.pt`` when their AUC is a new best."""
+    """Greedy episodes on the held-out maps, from ``eval.starts`` start poses each; ``best.pt``
+    when their AUC is a new best."""
     index = torch.arange(env.batch_size[0])
-    curves = run_episodes(learner.actor, env, index, start_seed=0, steps=cfg.eval.steps)
+    curves = EpisodeCurves.cat(
+        [
+            run_episodes(learner.actor, env, index, start_seed=seed, steps=cfg.eval.steps)
+            for seed in range(cfg.eval.starts)
+        ]
+    )
     result = {
         "eval/coverage_200": coverage_at(curves.coverage, 200).mean().item(),
         "eval/coverage_auc": coverage_auc(curves.coverage).mean().item(),

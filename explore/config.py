@@ -322,7 +322,12 @@ class PeriodicEvalConfig:
 
     interval_frames: int = ranged(50_000, 1)
     num_envs: int = ranged(32, 1)
-    """held-out maps evaluated together (at most env.eval_num_maps are used)"""
+    """held-out maps evaluated, all together (the first ones of the held-out set; at most
+    env.eval_num_maps)"""
+    starts: int = ranged(1, 1)
+    """start poses per held-out map (start seeds 0 .. starts - 1); the figures are means over
+    every episode. One start on 32 HouseExpo houses swings by about 0.02 AUC (one standard
+    deviation) with the start poses alone (README, "Learning that holds")"""
     steps: int = ranged(200, 200)
     """episode budget, no early termination (coverage_200 is read at step 200)"""
 

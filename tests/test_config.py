@@ -151,6 +151,7 @@ def test_an_old_policys_config_upgrades_keeping_every_value():
         "checkpoint.save_replay",
         "env.kernel",
         "env.planner_hint.planner",
+        "eval.starts",
         "eval.steps",
         "logger.project",
         "init_from",
@@ -167,7 +168,7 @@ def test_the_shipped_policys_config_is_complete_and_in_range():
     upgraded = upgrade_config(stored)
     new = leaves(OmegaConf.to_container(upgraded))
     assert leaves(stored).items() <= new.items()
-    added_since = {"init_from", "optim.lr_end", "optim.lr_annealing_frames"}
+    added_since = {"init_from", "optim.lr_end", "optim.lr_annealing_frames", "eval.starts"}
     assert new.keys() - leaves(stored).keys() <= added_since  # added after it was trained
     assert upgraded.init_from is None and upgraded.optim.lr_end is None
     assert range_problems(upgraded, TrainConfig) == []

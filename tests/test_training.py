@@ -28,6 +28,8 @@ from explore.agents.checkpoint import (
 from explore.agents.dqn import make_buffer, make_collector, make_explorer, make_q_actor
 from explore.agents.replay import CompactTransitions, bytes_per_transition
 from explore.contract import OBSERVATION_KEY
+from explore.evaluation.metrics import coverage_auc
+from explore.evaluation.protocol import run_episodes
 from explore.pipeline import make_env, make_maps, observation_levels, planner_hint_channel
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -134,6 +136,23 @@ def _run_train(cfg, run_dir):
     from train import train
 
     return train(cfg, run_dir)
+
+
+def test_the_periodic_evaluation_averages_every_start_pose(tmp_path):
+    from train import evaluate, make_eval_env, make_learner
+
+    cfg = smoke_config(f"checkpoint.dir={tmp_path}", "eval.starts=2")
+    env = make_eval_env(cfg)
+    learner = make_learner(cfg, make_env(cfg.env, make_maps(cfg.env), seed=0))
+    figures = evaluate(learner, cfg, env)
+    index = torch.arange(env.batch_size[0])
+    single = [
+        coverage_auc(run_episodes(learner.actor, env, index, seed, cfg.eval.steps).coverage)
+        for seed in (0, 1)
+    ]
+    assert not torch.equal(single[0], single[1])  # the two starts make different episodes
+    assert figures["eval/coverage_auc"] == pytest.approx(torch.cat(single).mean().item())
+    assert learner.best_auc == figures["eval/coverage_auc"] and (tmp_path / "best.pt").is_file()
 
 
 @pytest.mark.slow
