@@ -507,6 +507,9 @@ class EvalConfig:
     maps: MapsConfig = field(default_factory=MapsConfig)
     start_seed: int = ranged(0, 0)
     """start pose of map i: a pure function of (i, start_seed)"""
+    starts: int = ranged(1, 1)
+    """start poses per map (start seeds start_seed .. start_seed + starts - 1); every per-map
+    figure is its mean over them, and the paired comparison pairs maps"""
     steps: int = ranged(200, 1)
     """episode budget; no early termination"""
     batch_size: int = ranged(100, 1)

@@ -3,6 +3,7 @@
 import json
 from pathlib import Path
 
+import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
@@ -94,3 +95,25 @@ def test_a_checkpoint_path_can_be_the_gif_policy(tmp_path):
     run_evaluation(cfg, tmp_path / "out")
     assert (tmp_path / "out" / "summary.md").exists()
     assert len(list((tmp_path / "out").glob("episode_*last.pt*.gif"))) == 1
+
+
+def test_several_starts_average_each_maps_figures_over_them(tmp_path):
+    policies = ["nearest_frontier", "info_gain_frontier"]  # deterministic: runs compare
+    both = tiny_eval(tmp_path, "both", policies, "starts=2")
+    for k in (0, 1):
+        tiny_eval(tmp_path, f"s{k}", policies, f"start_seed={k}")
+    rows = {
+        run: {
+            (r["policy"], r["map"]): r
+            for r in json.loads((tmp_path / run / "per_map.json").read_text())
+        }
+        for run in ("both", "s0", "s1")
+    }
+    assert rows["both"].keys() == rows["s0"].keys() and len(rows["both"]) == 3 * len(policies)
+    for key, row in rows["both"].items():
+        for metric in ("auc", "coverage_25", "steps_to_90", "collisions"):
+            expected = (rows["s0"][key][metric] + rows["s1"][key][metric]) / 2
+            assert row[metric] == pytest.approx(expected, abs=1e-6)
+    assert any(rows["s0"][k]["auc"] != rows["s1"][k]["auc"] for k in rows["s0"])
+    assert both["summary"]["nearest_frontier"]["all"]["maps"] == 3
+    assert (tmp_path / "both" / "coverage.png").stat().st_size > 0

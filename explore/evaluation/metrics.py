@@ -12,9 +12,10 @@ Curves come from :func:`explore.evaluation.protocol.run_episodes`: ``coverage [E
 * **reached x**: the share of episodes that reach coverage ``x`` within the budget;
 * **collisions**: blocked forward moves per episode.
 
-Summaries give the mean, the standard deviation (population, ``ddof=0``) and the median over
-episodes, for all maps and per house-size tercile (by free area of the start's component, see
-:func:`size_terciles`).
+With several start poses per map, each per-map figure is its mean over the starts
+(:func:`mean_over_starts`). Summaries give the mean, the standard deviation (population,
+``ddof=0``) and the median over maps, for all maps and per house-size tercile (by free area
+of the start's component, see :func:`size_terciles`).
 """
 
 import math
@@ -66,6 +67,17 @@ def per_map_metrics(
         out[f"steps_to_{pct}"] = steps_to(coverage, x)
     out["collisions"] = collisions.sum(1).to(torch.int64)
     return out
+
+
+def mean_over_starts(per_start: Sequence[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
+    """The :func:`per_map_metrics` of several evaluations of the same ``E`` maps from different
+    start poses, averaged per map: each ``[E]`` float64 (one evaluation: returned as it is)."""
+    if len(per_start) == 1:
+        return per_start[0]
+    return {
+        key: torch.stack([m[key].to(torch.float64) for m in per_start]).mean(0)
+        for key in per_start[0]
+    }
 
 
 def size_terciles(free_area_m2: torch.Tensor) -> list[str]:

@@ -33,7 +33,8 @@ class EpisodeCurves:
     Attributes:
         coverage: ``[E, T + 1]`` float32 coverage after each step (index 0: after reset).
         area_m2: ``[E, T + 1]`` float32 cumulative newly known area (m^2, free and occupied).
-        collisions: ``[E, T]`` bool, the step's forward move was blocked.
+        collisions: ``[E, T]`` bool, the step's forward move was blocked (float32, the share
+            of the starts, for a mean over starts: :meth:`mean`).
         map_index: ``[E]`` int64.
         frames: RGB pictures ``[h, w, 3]`` uint8 of the recorded episode after reset and after
             each step (empty when none was recorded).
@@ -44,6 +45,21 @@ class EpisodeCurves:
     collisions: torch.Tensor
     map_index: torch.Tensor
     frames: list[np.ndarray] = field(default_factory=list)
+
+    @staticmethod
+    def mean(parts: list["EpisodeCurves"]) -> "EpisodeCurves":
+        """Per-episode means of evaluations of the same maps from different start poses:
+        coverage, area and the share of them whose step collided (float32); the frames of the
+        first. One part is returned as it is."""
+        if len(parts) == 1:
+            return parts[0]
+        return EpisodeCurves(
+            coverage=torch.stack([p.coverage for p in parts]).mean(0),
+            area_m2=torch.stack([p.area_m2 for p in parts]).mean(0),
+            collisions=torch.stack([p.collisions.to(torch.float32) for p in parts]).mean(0),
+            map_index=parts[0].map_index,
+            frames=parts[0].frames,
+        )
 
     @staticmethod
     def cat(parts: list["EpisodeCurves"]) -> "EpisodeCurves":

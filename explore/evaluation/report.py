@@ -44,6 +44,14 @@ def per_map_rows(
     return rows
 
 
+def _collision_curve(collisions: torch.Tensor) -> list[float] | list[int]:
+    """``[T]`` collisions of one map as ``curves.json`` holds them: 0 / 1 per step, or the
+    share of the starts whose step collided (a mean over starts)."""
+    if collisions.dtype == torch.bool:
+        return collisions.to(torch.int64).tolist()
+    return [round(x, 4) for x in collisions.tolist()]
+
+
 def _plain(value: torch.Tensor) -> float | int:
     return int(value) if value.dtype == torch.int64 else round(float(value), 6)
 
@@ -210,7 +218,7 @@ def write_report(
             name: {
                 "coverage": [round(x, 5) for x in c.coverage[i].tolist()],
                 "area_m2": [round(x, 4) for x in c.area_m2[i].tolist()],
-                "collisions": c.collisions[i].to(torch.int64).tolist(),
+                "collisions": _collision_curve(c.collisions[i]),
             }
             for i, name in enumerate(names)
         }

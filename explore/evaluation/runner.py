@@ -1,7 +1,8 @@
 """``run_evaluation(cfg)``: all of ``python eval.py`` but Hydra (see ``configs/eval.yaml``).
 
-Loads the maps once, runs every policy on every map from the same start (``start_seed``) for the
-full ``steps`` budget, computes the metrics, writes the report (with ``compare_to``, the paired
+Loads the maps once, runs every policy on every map from the same start (``start_seed``; with
+``starts`` > 1, from that many starts, each per-map figure the mean over them) for the full
+``steps`` budget, computes the metrics, writes the report (with ``compare_to``, the paired
 comparison of :mod:`explore.evaluation.paired`) and the GIF, and returns the summaries.
 """
 
@@ -15,10 +16,15 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
-from explore.evaluation.metrics import per_map_metrics, size_terciles, summarise
+from explore.evaluation.metrics import (
+    mean_over_starts,
+    per_map_metrics,
+    size_terciles,
+    summarise,
+)
 from explore.evaluation.paired import paired_differences, paired_markdown
 from explore.evaluation.policies import policy_factory
-from explore.evaluation.protocol import evaluate
+from explore.evaluation.protocol import EpisodeCurves, evaluate
 from explore.evaluation.report import write_gif, write_report
 from explore.maps import MapSet
 from explore.pipeline import eval_env_config, load_maps
@@ -69,11 +75,23 @@ def run_evaluation(cfg: DictConfig, out_dir: str | Path) -> dict:
         make = policy_factory(name, env_cfg, maps, baseline_kwargs, cfg.seed, cfg.device)
         record = gif.map if gif.policy == name else None
         start = time.perf_counter()
-        curves[name] = evaluate(
-            make, map_index, cfg.start_seed, cfg.steps, cfg.batch_size, record, desc=str(name)
-        )
+        per_start = [
+            evaluate(
+                make,
+                map_index,
+                cfg.start_seed + k,
+                cfg.steps,
+                cfg.batch_size,
+                record if k == 0 else None,  # the GIF shows the first start
+                desc=f"{name}" if cfg.starts == 1 else f"{name} start {k + 1}/{cfg.starts}",
+            )
+            for k in range(cfg.starts)
+        ]
         seconds[name] = time.perf_counter() - start
-        metrics[name] = per_map_metrics(curves[name].coverage, curves[name].collisions)
+        curves[name] = EpisodeCurves.mean(per_start)
+        metrics[name] = mean_over_starts(
+            [per_map_metrics(c.coverage, c.collisions) for c in per_start]
+        )
         summaries[name] = summarise(metrics[name], terciles)
         if record is not None:
             gif_frames, curves[name].frames = curves[name].frames, []
@@ -81,6 +99,7 @@ def run_evaluation(cfg: DictConfig, out_dir: str | Path) -> dict:
         "maps": len(maps),
         "skipped_maps": list(maps.skipped),
         "start_seed": cfg.start_seed,
+        "starts": cfg.starts,
         "steps": cfg.steps,
         "seconds": seconds,
         "config": OmegaConf.to_container(cfg, resolve=True),
