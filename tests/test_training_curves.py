@@ -9,6 +9,7 @@ from explore.evaluation.training_curves import (
     markdown_at,
     read_curve,
     summarise_runs,
+    value_at,
 )
 
 
@@ -39,6 +40,8 @@ def test_the_table_at_frame_counts_takes_each_seeds_latest_evaluation(tmp_path):
     table = markdown_at({"A": [a0, a1]}, "coverage_auc", [30_000, 75_000, 100_000])
     row = table.splitlines()[2]
     assert row == "| A | 0.150 ± 0.050 | 0.300 ± 0.000 (1 of 2) | - |"
+    batches = np.array([[50_176 * k, k] for k in range(1, 6)], dtype=float)  # "every 50k"
+    assert value_at(batches, 250_000) == 5 and np.isnan(value_at(batches, 300_000))
     main(["--out", str(tmp_path / "abl"), f"A={a0},{a1}", "--at", "30000"])
     assert "0.150 ± 0.050" in (tmp_path / "abl_coverage_auc.md").read_text()
 

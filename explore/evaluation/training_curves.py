@@ -133,16 +133,20 @@ def markdown(rows: Sequence[dict], metric: str) -> str:
 
 
 def value_at(curve: np.ndarray, frames: float) -> float:
-    """A run's latest evaluation at or before ``frames`` (``nan`` before its first one).
-    ``curve``: :func:`read_curve`."""
-    before = curve[curve[:, 0] <= frames]
-    return float(before[-1, 1]) if before.size else float("nan")
+    """A run's evaluation nearest to ``frames``, or ``nan`` when none lies within half an
+    evaluation interval of it (the median spacing of its evaluations; a run evaluates at
+    multiples of whole batches, e.g. 50,176 frames for "every 50k"). ``curve``:
+    :func:`read_curve`."""
+    at = curve[:, 0]
+    spacing = np.median(np.diff(at)) if len(at) > 1 else at[0]
+    nearest = int(np.abs(at - frames).argmin())
+    return float(curve[nearest, 1]) if abs(at[nearest] - frames) <= spacing / 2 else float("nan")
 
 
 def markdown_at(runs: Mapping[str, Sequence[str | Path]], metric: str, at: Sequence[int]) -> str:
-    """Per label, the mean ± std over seeds of each seed's latest evaluation at or before each
-    frame count of ``at`` (:func:`value_at`), as a Markdown table; a seed whose run stopped
-    before a frame count leaves that cell out of the mean (``n`` of ``seeds`` shown)."""
+    """Per label, the mean ± std over seeds of each seed's evaluation at each frame count of
+    ``at`` (:func:`value_at`), as a Markdown table; a seed without an evaluation there (its
+    run stopped before) is left out of that cell (``n of seeds`` shown; ``-`` for none)."""
     name = METRICS.get(metric, metric)
     header = " | ".join(f"{frames:,}" for frames in at)
     lines = [f"| run ({name} at frames) | {header} |", "|---|" + "---|" * len(at)]
@@ -150,14 +154,14 @@ def markdown_at(runs: Mapping[str, Sequence[str | Path]], metric: str, at: Seque
         curves = [read_curve(d, metric) for d in dirs]
         cells = []
         for frames in at:
-            reached = [value_at(c, frames) for c in curves if c[-1, 0] >= frames]
-            if not reached:
+            values = np.array([value_at(c, frames) for c in curves])
+            values = values[~np.isnan(values)]
+            if values.size == 0:
                 cells.append("-")
                 continue
-            values = np.array(reached)
             cell = f"{values.mean():.3f} ± {values.std():.3f}"
-            if len(reached) < len(curves):
-                cell += f" ({len(reached)} of {len(curves)})"
+            if values.size < len(curves):
+                cell += f" ({values.size} of {len(curves)})"
             cells.append(cell)
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
