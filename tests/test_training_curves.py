@@ -62,7 +62,7 @@ def test_cli_writes_plots_and_tables(tmp_path, capsys):
     train = tmp_path / "a0" / "dqn" / "scalars" / "train"
     train.mkdir()
     (train / "q_taken.csv").write_text("frames,train/q_taken\n1024,0.5\n2048,1.5\n")
-    main(["--out", str(tmp_path / "out" / "q"), f"A={a0}", "--also", "train/q_taken"])
+    main(["--out", str(tmp_path / "out" / "q"), "--also", "train/q_taken", f"A={a0}"])
     assert (tmp_path / "out" / "q_train_q_taken.png").read_bytes()[:4] == b"\x89PNG"
     with pytest.raises(SystemExit, match="METRIC=VALUE"):
         main(["--out", str(tmp_path / "x"), f"A={a0}", "--level", "auc=0.3"])

@@ -244,10 +244,11 @@ def main(argv: Sequence[str] | None = None) -> None:
     )
     parser.add_argument(
         "--also",
-        nargs="*",
+        type=lambda text: text.split(","),
+        action="extend",
         default=[],
-        metavar="GROUP/NAME",
-        help="training logs to plot as well (e.g. train/q_taken train/td_error): "
+        metavar="GROUP/NAME[,GROUP/NAME...]",
+        help="training logs to plot as well (e.g. train/q_taken,train/td_error; repeatable): "
         "<out>_<group>_<name>.png",
     )
     args = parser.parse_args(argv)
