@@ -326,8 +326,8 @@ class PeriodicEvalConfig:
     env.eval_num_maps)"""
     starts: int = ranged(1, 1)
     """start poses per held-out map (start seeds 0 .. starts - 1); the figures are means over
-    every episode. One start on 32 HouseExpo houses swings by about 0.02 AUC (one standard
-    deviation) with the start poses alone (README, "Learning that holds")"""
+    every episode. One start on 32 HouseExpo houses swings by 0.02-0.03 AUC (one standard
+    deviation) with the start poses alone (README, "How far one evaluation swings")"""
     steps: int = ranged(200, 200)
     """episode budget, no early termination (coverage_200 is read at step 200)"""
 
