@@ -47,6 +47,7 @@ from explore.contract import (
 )
 from explore.envs.grid_explorer import GridExplorerEnv
 from explore.maps import MapSet, make_mapset, read_ids
+from explore.maps.mapset import preview_names
 from explore.sim.frontier import update_radius_for
 from explore.sim.params import SimParams
 from explore.sim.word_window import WordWindowCache
@@ -116,7 +117,7 @@ def load_maps(
             **common,
         )
         if maps.skipped:
-            logger.warning("skipped %d maps: %s", len(maps.skipped), ", ".join(maps.skipped))
+            logger.warning("skipped %d maps: %s", len(maps.skipped), preview_names(maps.skipped))
     if limit is not None:
         maps = maps.subset(range(min(limit, len(maps))))
     return maps

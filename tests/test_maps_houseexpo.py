@@ -247,3 +247,24 @@ def test_shipped_id_lists_are_read_by_name() -> None:
     assert set(test_ids) <= set(read_ids("map_id_test"))
     assert set(read_ids("small_medium_train_200")) <= set(read_ids("map_id_train"))
     assert not set(read_ids("map_id_train")) & set(read_ids("map_id_test"))
+
+
+def test_a_run_that_skips_many_maps_logs_a_bounded_preview(tmp_path, caplog) -> None:
+    """Thousands of skipped ids must not become one log line naming them all."""
+    from hydra import compose, initialize_config_dir
+
+    import explore.config  # noqa: F401  (registers the config schema with Hydra)
+    from explore.pipeline import load_maps
+
+    bad = {f"closet{i:02d}": BAD_INPUTS["closet"][0] for i in range(30)}
+    src = write_dir(tmp_path / "maps", {"good": doc(), **bad})
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
+        cfg = compose(config_name="train", overrides=["env=houseexpo", f"env.houseexpo_path={src}"])
+    with caplog.at_level(logging.WARNING):
+        maps = load_maps(cfg.env, ids=["good", *bad])
+    assert maps.names == ("good",)
+    summary = [r.getMessage() for r in caplog.records if r.name == "explore.pipeline"]
+    assert len(summary) == 1 and summary[0].startswith("skipped 30 maps")
+    assert "(20 more; see MapSet.skipped)" in summary[0]
+    assert max(len(r.getMessage()) for r in caplog.records) < 1_000
