@@ -3,7 +3,7 @@
     python train.py                                  # procedural maps, CPU, ~20 min (2 cores)
     python train.py env=houseexpo total_frames=2_000_000
     python train.py env.global_map=false env.apf.lambda_=1.0   # the reference paper's variants
-    python train.py resume=checkpoints/last.pt       # continue a run
+    python train.py resume=checkpoints/last.pt       # continue a run (pass its overrides again)
     python train.py --config-name hinted init_from=dqn_houseexpo   # fine-tune a policy
 
 Collect with TorchRL's collector, extend the prioritized buffer, sample, Double DQN loss,
@@ -38,6 +38,7 @@ from tqdm.contrib.logging import logging_redirect_tqdm
 
 from explore.agents.checkpoint import (
     REPLAY_DIR,
+    config_differences,
     load_checkpoint,
     load_initial_weights,
     load_replay,
@@ -121,8 +122,18 @@ def make_learner(cfg: DictConfig, env: EnvBase) -> Learner:
 def resume(learner: Learner, cfg: DictConfig) -> None:
     """Continue from the checkpoint ``cfg.resume``: weights, optimiser, epsilon, counters, RNG,
     and with ``checkpoint.save_replay`` the replay buffer saved next to it (else the buffer
-    starts empty and is refilled before learning)."""
+    starts empty and is refilled before learning). Settings that differ from the checkpoint's
+    config (a longer ``total_frames``, or overrides forgotten) are logged as a warning."""
     state = load_checkpoint(cfg.resume, cfg)
+    changed = config_differences(state, cfg)
+    if changed:
+        logger.warning(
+            "resume: %d setting(s) differ from the config saved in %s, and this run uses the "
+            "new values: %s. To continue the run as it was, pass its overrides again.",
+            len(changed),
+            cfg.resume,
+            "; ".join(changed),
+        )
     learner.loss.load_state_dict(state["loss"])
     learner.optimizer.load_state_dict(state["optimizer"])
     learner.greedy.load_state_dict(state["exploration"])

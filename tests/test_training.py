@@ -1,6 +1,7 @@
 """The training pipeline: compact replay, checkpoints, a run that resumes (the config's checks:
 tests/test_config.py)."""
 
+import logging
 import os
 import signal
 import subprocess
@@ -156,7 +157,7 @@ def test_the_periodic_evaluation_averages_every_start_pose(tmp_path):
 
 
 @pytest.mark.slow
-def test_smoke_training_runs_then_resumes_from_its_checkpoint(tmp_path):
+def test_smoke_training_runs_then_resumes_from_its_checkpoint(tmp_path, caplog):
     # the learning rate anneals from 2.5e-4 to 1e-5 over 4096 frames, across the resume
     annealed = ["optim.lr_end=1e-5", "optim.lr_annealing_frames=4096"]
     cfg = smoke_config(f"checkpoint.dir={tmp_path}", *annealed)
@@ -172,7 +173,12 @@ def test_smoke_training_runs_then_resumes_from_its_checkpoint(tmp_path):
         "loss.n_steps=3",  # a checkpoint does not fix the return horizon
         *annealed,
     )
-    figures = _run_train(resumed, tmp_path)
+    with caplog.at_level(logging.WARNING, logger="train"):
+        figures = _run_train(resumed, tmp_path)
+    # the settings changed at the resume are named, the invocation's own ones are not
+    (warning,) = [r.getMessage() for r in caplog.records if r.getMessage().startswith("resume:")]
+    assert "2 setting(s) differ" in warning
+    assert "total_frames: checkpoint 2048, now 2560" in warning and "loss.n_steps" in warning
     state = torch.load(tmp_path / "last.pt", weights_only=True)
     assert state["frames"] == 2560
     assert state["optimizer"]["param_groups"][0]["lr"] == pytest.approx(

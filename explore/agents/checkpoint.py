@@ -140,6 +140,32 @@ def online_weights(state: dict[str, Any], path: str | Path) -> dict[str, torch.T
     return weights
 
 
+#: settings that name the files or the machine of one invocation, not the run itself
+_INVOCATION_KEYS = frozenset({"resume", "init_from", "threads"})
+
+
+def config_differences(state: dict[str, Any], cfg: DictConfig) -> list[str]:
+    """Every setting where the config saved in a :func:`read_checkpoint` result and ``cfg``
+    differ, as ``"key: checkpoint X, now Y"`` (dotted keys, sorted), leaving out the settings
+    of one invocation (``resume``, ``init_from``, ``threads``)."""
+
+    def leaves(node: Any, prefix: str = "") -> dict[str, Any]:
+        if not isinstance(node, dict):
+            return {prefix.rstrip("."): node}
+        out: dict[str, Any] = {}
+        for key, value in node.items():
+            out.update(leaves(value, f"{prefix}{key}."))
+        return out
+
+    stored = leaves(state["config"])
+    current = leaves(OmegaConf.to_container(cfg, resolve=True))
+    return [
+        f"{key}: checkpoint {stored.get(key)!r}, now {current.get(key)!r}"
+        for key in sorted(stored.keys() | current.keys())
+        if key.split(".")[0] not in _INVOCATION_KEYS and stored.get(key) != current.get(key)
+    ]
+
+
 def _check_shapes(state: dict[str, Any], cfg: DictConfig, path: str | Path, use: str) -> None:
     """Raise a :class:`CheckpointError` naming every :data:`SHAPE_KEYS` entry where the file's
     config and ``cfg`` differ; ``use`` (the config key that names the file) starts the message."""
