@@ -25,6 +25,7 @@ from explore.agents.checkpoint import (
     load_replay,
     read_checkpoint,
     save_checkpoint,
+    save_replay,
 )
 from explore.agents.dqn import make_buffer, make_collector, make_explorer, make_q_actor
 from explore.agents.replay import CompactTransitions, bytes_per_transition
@@ -79,6 +80,20 @@ def test_a_stored_transition_takes_at_most_10_kb(collected):
     assert bytes_per_transition(stored) <= 10 * 1024
     sample = buffer.sample()
     assert sample[OBSERVATION_KEY].shape[1:] == collected[OBSERVATION_KEY].shape[1:]
+
+
+def test_save_replay_makes_its_folder_and_reads_back_the_same_transitions(collected, tmp_path):
+    cfg = smoke_config()
+    shape = tuple(collected[OBSERVATION_KEY].shape[-3:])
+    buffer = make_buffer(cfg.buffer, shape, 4)
+    buffer.extend(collected)
+    folder = tmp_path / "run" / "checkpoints" / REPLAY_DIR  # before any checkpoint made its parent
+    size, _ = save_replay(buffer, folder)
+    assert size > 0 and sorted(p.name for p in folder.parent.iterdir()) == [REPLAY_DIR]
+    restored = make_buffer(cfg.buffer, shape, 4)
+    assert load_replay(restored, folder) and len(restored) == len(buffer)
+    index = torch.arange(len(buffer))
+    assert (restored.storage.get(index) == buffer.storage.get(index)).all()  # packed as stored
 
 
 def test_checkpoint_of_another_network_is_refused(tmp_path):
@@ -319,19 +334,20 @@ def test_last_pt_is_due_by_frames_or_by_wall_time():
 
 @pytest.mark.slow
 def test_save_replay_lets_a_resumed_run_keep_its_buffer(tmp_path):
-    cfg = smoke_config(f"checkpoint.dir={tmp_path}", "checkpoint.save_replay=true")
+    ckpt = tmp_path / "run" / "checkpoints"  # not there yet, as in a fresh run's directory
+    cfg = smoke_config(f"checkpoint.dir={ckpt}", "checkpoint.save_replay=true")
     _run_train(cfg, tmp_path)
     resumed = smoke_config(
-        f"checkpoint.dir={tmp_path}",
+        f"checkpoint.dir={ckpt}",
         "checkpoint.save_replay=true",
-        f"resume={tmp_path / 'last.pt'}",
+        f"resume={ckpt / 'last.pt'}",
         f"total_frames={cfg.total_frames + 256}",
     )
     _run_train(resumed, tmp_path)
     buffer = make_buffer(cfg.buffer, (5, 64, 64), 4, levels=(3, 3, 3, 3, 6))
-    assert load_replay(buffer, tmp_path / REPLAY_DIR)
+    assert load_replay(buffer, ckpt / REPLAY_DIR)
     assert len(buffer) == cfg.total_frames + 256  # the first run's transitions, then 256 more
     assert buffer.sample()[OBSERVATION_KEY].shape[1:] == (5, 64, 64)
     other = make_buffer(cfg.buffer, (5, 64, 64), 4, levels=(3, 3, 3, 3, 16))  # 4-bit globals
     with pytest.raises(CheckpointError, match="global: 1366 bytes, expected 2048"):
-        load_replay(other, tmp_path / REPLAY_DIR)
+        load_replay(other, ckpt / REPLAY_DIR)

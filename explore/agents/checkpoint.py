@@ -224,9 +224,14 @@ def save_replay(buffer: ReplayBuffer, directory: str | Path) -> tuple[int, float
     """
     directory = Path(directory)
     start = time.perf_counter()
+    directory.parent.mkdir(parents=True, exist_ok=True)  # a run's first last.pt may come first
     tmp = directory.with_name(f".{directory.name}.tmp-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
-    buffer.dumps(tmp)
+    try:
+        buffer.dumps(tmp)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)  # the previous copy stays whole
+        raise
     shutil.rmtree(directory, ignore_errors=True)
     os.replace(tmp, directory)
     size = sum(f.stat().st_size for f in directory.rglob("*") if f.is_file())
