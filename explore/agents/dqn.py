@@ -124,10 +124,13 @@ def make_collector(
         device=cfg.device,
         storing_device="cpu",
     )
+    # a feed-forward Q-network needs no InitTracker; TorchRL 0.14 warns unless told so (its
+    # RayCollector takes no such argument)
+    local = dict(common, auto_register_policy_transforms=False)
     if cfg.backend == "sync":
-        return Collector(env_fn(), policy, **common)
+        return Collector(env_fn(), policy, **local)
     if cfg.backend == "multi":
-        return MultiSyncCollector([env_fn] * cfg.num_workers, policy, **common)
+        return MultiSyncCollector([env_fn] * cfg.num_workers, policy, **local)
     if cfg.backend == "ray":
         return Collector(
             env_fn,
