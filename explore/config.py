@@ -164,7 +164,8 @@ class EnvConfig:
     """training maps (procedural: plans from map_seed; houseexpo: first ids, null: all)"""
     map_seed: int = ranged(0, 0)
     eval_num_maps: int = ranged(32, 1)
-    """held-out procedural plans for the periodic greedy evaluation"""
+    """held-out maps loaded for the periodic greedy evaluation (procedural: plans from
+    eval_map_seed; houseexpo: the first ids of eval_id_file); eval.num_envs of them are run"""
     eval_map_seed: int = ranged(1000003, 0)
     houseexpo_path: str | None = None
     """HouseExpo's json.tar.gz or json/ directory (houseexpo only; configs/env/houseexpo.yaml
@@ -323,7 +324,7 @@ class PeriodicEvalConfig:
     interval_frames: int = ranged(50_000, 1)
     num_envs: int = ranged(32, 1)
     """held-out maps evaluated, all together (the first ones of the held-out set; at most
-    env.eval_num_maps)"""
+    env.eval_num_maps, which loads them: all 198 validation houses need both at 198)"""
     starts: int = ranged(1, 1)
     """start poses per held-out map (start seeds 0 .. starts - 1); the figures are means over
     every episode. One start on 32 HouseExpo houses swings by 0.02-0.03 AUC (one standard
@@ -619,6 +620,11 @@ def train_config_problems(cfg: DictConfig) -> list[str]:
         problems.append(
             f"total_frames={cfg.total_frames} is less than one batch "
             f"(collector.frames_per_batch={cfg.collector.frames_per_batch})"
+        )
+    if cfg.eval.num_envs > cfg.env.eval_num_maps:
+        problems.append(
+            f"eval.num_envs={cfg.eval.num_envs} is more than the env.eval_num_maps="
+            f"{cfg.env.eval_num_maps} held-out maps loaded: set env.eval_num_maps too"
         )
     if cfg.buffer.capacity < cfg.buffer.batch_size:
         problems.append(

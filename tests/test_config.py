@@ -68,6 +68,7 @@ def test_a_misspelt_key_or_a_wrong_type_fails_at_compose_time(override):
         ("env.source=mars", "env.source='mars' must be one of"),
         ("collector.frames_per_batch=250", "multiple of env.num_envs"),
         ("buffer.capacity=16", "buffer.capacity=16 must be >= buffer.batch_size=32"),
+        ("eval.num_envs=5", "eval.num_envs=5 is more than the env.eval_num_maps=4 held-out"),
         ("env.sim.turn_deg=7", "env.sim: SimParams.turn_deg=7.0 must divide 360 degrees"),
         ("env.frontier_field.block=16", "env.frontier_field: block must be in [1, 15]"),
         ("env.planner_hint.min_cluster_cells=0", "env.planner_hint: block and min_cluster_cells"),
