@@ -3,7 +3,7 @@
     python train.py                                  # procedural maps, CPU, ~20 min (2 cores)
     python train.py env=houseexpo total_frames=2_000_000
     python train.py env.global_map=false env.apf.lambda_=1.0   # the reference paper's variants
-    python train.py resume=checkpoints/last.pt       # continue a run (pass its overrides again)
+    python train.py resume=checkpoints/last.pt       # continue a run (+ the overrides it printed)
     python train.py --config-name hinted init_from=dqn_houseexpo   # fine-tune a policy
 
 Collect with TorchRL's collector, extend the prioritized buffer, sample, Double DQN loss,
@@ -14,6 +14,7 @@ held-out AUC so far). Components come from ``explore.agents.dqn``.
 
 import logging
 import os
+import shlex
 import signal
 import sys
 import time
@@ -88,6 +89,9 @@ class Learner:
     frames: int = 0
     updates: int = 0
     best_auc: float = -1.0
+    arguments: tuple[str, ...] = ()
+    """the run's ``train.py`` arguments (config name, overrides; no ``resume=``), saved in its
+    checkpoints so that a resume can say how to continue it"""
 
 
 def make_learner(cfg: DictConfig, env: EnvBase) -> Learner:
@@ -127,12 +131,16 @@ def resume(learner: Learner, cfg: DictConfig) -> None:
     state = load_checkpoint(cfg.resume, cfg)
     changed = config_differences(state, cfg)
     if changed:
+        saved = state.get("arguments")  # checkpoints written before it have none
         logger.warning(
             "resume: %d setting(s) differ from the config saved in %s, and this run uses the "
-            "new values: %s. To continue the run as it was, pass its overrides again.",
+            "new values: %s. To continue the run as it was, %s",
             len(changed),
             cfg.resume,
             "; ".join(changed),
+            "pass its overrides again."
+            if saved is None
+            else f"run: {resume_command(saved, cfg.resume)}",
         )
     learner.loss.load_state_dict(state["loss"])
     learner.optimizer.load_state_dict(state["optimizer"])
@@ -163,8 +171,23 @@ def checkpoint(learner: Learner, cfg: DictConfig, name: str) -> Path:
             "best_auc": learner.best_auc,
             "rng": torch.get_rng_state(),
             "config": OmegaConf.to_container(cfg, resolve=True),
+            "arguments": list(learner.arguments),
         },
     )
+
+
+def resume_command(arguments: list[str] | tuple[str, ...], path: str | Path) -> str:
+    """The shell command that continues a run started with ``arguments`` (its config name and
+    overrides, see :func:`run_arguments`) from the checkpoint at ``path``."""
+    return shlex.join(["python", "train.py", *arguments, f"resume={path}"])
+
+
+def run_arguments(config_name: str | None, overrides: list[str]) -> tuple[str, ...]:
+    """``train.py``'s arguments that define a run: ``--config-name`` unless it is the default
+    ``train``, then the command-line overrides without ``resume=`` (a resume names its own
+    checkpoint)."""
+    name = () if config_name in (None, "train") else ("--config-name", config_name)
+    return (*name, *(o for o in overrides if not o.startswith("resume=")))
 
 
 def make_eval_env(cfg: DictConfig) -> EnvBase:
@@ -371,15 +394,15 @@ def make_training_collector(cfg: DictConfig, env_fn, learner: Learner):
     )
 
 
-def report_end(figures: dict, frames: int, path: Path, stop: StopRequest) -> None:
+def report_end(figures: dict, learner: Learner, path: Path, stop: StopRequest) -> None:
     """Say how the run ended, with its checkpoint (and how to resume after a stop request)."""
     if stop.signal is not None:
         figures["stopped_by"] = stop.exit_code
         logger.info(
-            "stopped at %d frames; checkpoint %s\nresume with: python train.py resume=%s",
-            frames,
+            "stopped at %d frames; checkpoint %s\nresume with: %s",
+            learner.frames,
             path,
-            path,
+            resume_command(learner.arguments, path),
         )
     else:
         logger.info(
@@ -389,8 +412,9 @@ def report_end(figures: dict, frames: int, path: Path, stop: StopRequest) -> Non
         )
 
 
-def train(cfg: DictConfig, run_dir: Path) -> dict:
-    """Run one training, logging under ``run_dir``; returns the final figures.
+def train(cfg: DictConfig, run_dir: Path, arguments: tuple[str, ...] = ()) -> dict:
+    """Run one training, logging under ``run_dir``; returns the final figures. ``arguments``
+    (:func:`run_arguments`) go into its checkpoints and into the resume command it prints.
 
     ``cfg`` is a ``configs/train.yaml`` config that :func:`explore.config.validate_train_config`
     accepts (``python train.py`` checks it when Hydra has composed it). SIGINT / SIGTERM end
@@ -407,6 +431,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     )
     env_fn = partial(make_env, cfg.env, make_maps(cfg.env, "train"), seed=cfg.seed)
     learner = make_learner(cfg, env_fn())
+    learner.arguments = tuple(arguments)
     if cfg.resume is not None:
         resume(learner, cfg)
         logger.info("resumed from %s at %d frames", cfg.resume, learner.frames)
@@ -454,14 +479,16 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
         path = checkpoint(learner, cfg, "last.pt")
     stop.restore()
     figures["wall_time_s"] = time.perf_counter() - start
-    report_end(figures, learner.frames, path, stop)
+    report_end(figures, learner, path, stop)
     return figures
 
 
 @hydra.main(config_path="configs", config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     keep_freed_memory()
-    figures = train(cfg, Path(HydraConfig.get().runtime.output_dir))
+    hydra_cfg = HydraConfig.get()
+    arguments = run_arguments(hydra_cfg.job.config_name, list(hydra_cfg.overrides.task))
+    figures = train(cfg, Path(hydra_cfg.runtime.output_dir), arguments)
     if "stopped_by" in figures:
         sys.exit(figures["stopped_by"])
 

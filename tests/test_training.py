@@ -3,6 +3,7 @@ tests/test_config.py)."""
 
 import logging
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -148,10 +149,20 @@ def test_failed_checkpoint_write_keeps_the_previous_one(tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.pt"]
 
 
-def _run_train(cfg, run_dir):
+def _run_train(cfg, run_dir, arguments=()):
     from train import train
 
-    return train(cfg, run_dir)
+    return train(cfg, run_dir, arguments)
+
+
+def test_the_resume_command_repeats_the_runs_arguments_and_names_the_checkpoint():
+    from train import resume_command, run_arguments
+
+    arguments = run_arguments("hinted", ["seed=3", "resume=old/last.pt", "eval.ids=[a, b]"])
+    assert arguments == ("--config-name", "hinted", "seed=3", "eval.ids=[a, b]")
+    command = resume_command(arguments, "runs/x/last.pt")
+    assert shlex.split(command) == ["python", "train.py", *arguments, "resume=runs/x/last.pt"]
+    assert run_arguments("train", ["env=houseexpo"]) == ("env=houseexpo",)  # the default name
 
 
 def test_the_periodic_evaluation_averages_every_start_pose(tmp_path):
@@ -175,8 +186,9 @@ def test_the_periodic_evaluation_averages_every_start_pose(tmp_path):
 def test_smoke_training_runs_then_resumes_from_its_checkpoint(tmp_path, caplog):
     # the learning rate anneals from 2.5e-4 to 1e-5 over 4096 frames, across the resume
     annealed = ["optim.lr_end=1e-5", "optim.lr_annealing_frames=4096"]
-    cfg = smoke_config(f"checkpoint.dir={tmp_path}", *annealed)
-    figures = _run_train(cfg, tmp_path)
+    first = (f"checkpoint.dir={tmp_path}", *annealed)
+    cfg = smoke_config(*first)
+    figures = _run_train(cfg, tmp_path, ("--config-name", "smoke", *first))
     assert 0.0 < figures["eval/coverage_200"] <= 1.0
     assert figures["train/lr"] == pytest.approx(2.5e-4 - (2.5e-4 - 1e-5) * 2048 / 4096)
     state = torch.load(tmp_path / "last.pt", weights_only=True)
@@ -194,6 +206,9 @@ def test_smoke_training_runs_then_resumes_from_its_checkpoint(tmp_path, caplog):
     (warning,) = [r.getMessage() for r in caplog.records if r.getMessage().startswith("resume:")]
     assert "2 setting(s) differ" in warning
     assert "total_frames: checkpoint 2048, now 2560" in warning and "loss.n_steps" in warning
+    # and it says how the run was started, to continue it as it was
+    run_as_it_was = f"run: python train.py --config-name smoke {' '.join(first)} resume="
+    assert run_as_it_was in warning
     state = torch.load(tmp_path / "last.pt", weights_only=True)
     assert state["frames"] == 2560
     assert state["optimizer"]["param_groups"][0]["lr"] == pytest.approx(
@@ -281,7 +296,10 @@ def test_sigint_finishes_the_batch_writes_last_pt_and_resumes_in_the_same_direct
     output, _ = process.communicate(timeout=240)
     assert process.returncode == 130, output
     last = run / "checkpoints" / "last.pt"
-    assert f"resume with: python train.py resume={last}" in output
+    # the resume command repeats the run's config name and overrides (the run directory
+    # follows from the checkpoint's)
+    started_as = "--config-name smoke total_frames=100000 checkpoint.interval_frames=100000"
+    assert f"resume with: python train.py {started_as} resume={last}\n" in output
     assert f"resume={last}" in (run / "train.log").read_text()  # the log holds what was printed
     frames = read_checkpoint(last)["frames"]
     assert 0 < frames < 100000
