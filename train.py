@@ -61,7 +61,7 @@ from explore.agents.dqn import (
 from explore.contract import COVERAGE_KEY, EPISODE_REWARD_KEY, OBSERVATION_KEY, PLANNER_ACTION_KEY
 from explore.evaluation.metrics import coverage_at, coverage_auc
 from explore.evaluation.protocol import EpisodeCurves, run_episodes
-from explore.memory import keep_freed_memory, peak_rss_gb
+from explore.memory import anonymous_rss_gb, keep_freed_memory, peak_rss_gb
 from explore.pipeline import (
     eval_env_config,
     make_env,
@@ -458,6 +458,8 @@ def train(cfg: DictConfig, run_dir: Path, arguments: tuple[str, ...] = ()) -> di
             fresh["train/frames_per_s"] = (learner.frames - start_frames) / max(elapsed, 1e-9)
             if (rss := peak_rss_gb()) is not None:
                 fresh["train/peak_rss_gb"] = rss
+            if (anonymous := anonymous_rss_gb()) is not None:
+                fresh["train/anon_rss_gb"] = anonymous
             progress.update(data.numel(), data, {**figures, **fresh})
             if schedule.evaluation_due(learner.frames):
                 progress.phase("evaluating")

@@ -12,6 +12,7 @@ user may call it too. It changes nothing where glibc is not the allocator.
 import ctypes
 import ctypes.util
 import sys
+from pathlib import Path
 
 _M_TRIM_THRESHOLD = -1
 _M_MMAP_THRESHOLD = -3
@@ -47,3 +48,19 @@ def peak_rss_gb() -> float | None:
         return None
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return peak * (1 if sys.platform == "darwin" else 1024) / 1e9  # macOS: bytes; Linux: KiB
+
+
+def anonymous_rss_gb() -> float | None:
+    """The anonymous memory this process holds resident now (heap and tensors; not the file
+    pages it has mapped, such as a replay buffer being written with ``dumps``), in GB (10^9
+    bytes), from ``/proc/self/status``; None where there is no such file (not Linux).
+
+    :func:`peak_rss_gb` counts those file pages too: saving a 1.9 GB buffer briefly adds up to
+    its size there, pages the kernel can drop at any time."""
+    status = Path("/proc/self/status")
+    if not status.is_file():
+        return None
+    for line in status.read_text().splitlines():
+        if line.startswith("RssAnon:"):
+            return int(line.split()[1]) * 1024 / 1e9  # kB
+    return None
