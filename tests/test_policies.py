@@ -50,6 +50,9 @@ def test_shipped_policy_loads_acts_and_has_a_model_card(name):
     card = SHIPPED[name].with_suffix(".md").read_text()
     for field in ("frames", "wall time", "hardware", "seed", "python train.py", "python eval.py"):
         assert field in card.lower()
+    # the card states the training the file itself holds
+    state = read_checkpoint(SHIPPED[name])
+    assert f"Frames: {state['frames']:,}. Gradient updates: {state['updates']:,}." in card
 
 
 def test_unreadable_files_get_one_message_naming_them(tmp_path):
