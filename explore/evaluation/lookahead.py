@@ -1,0 +1,160 @@
+"""How much better than a planner one-step departures can do, knowing the map (an upper bound).
+
+    python -m explore.evaluation.lookahead env=houseexpo maps.id_file=small_medium_train_200 \\
+        maps.limit=18 --planner nearest_frontier --out lookahead.json
+
+The rollout algorithm (Bertsekas): at every step ``t`` of an episode, try each action after the
+history so far, follow the planner from ``t + 1`` to the end of the budget, and keep the action
+whose whole episode has the best coverage AUC (the planner's own action on ties). The simulator
+is deterministic, so each trial is exact, and the result is never worse than the planner. It
+reads the true map through its trials, which a robot cannot: it measures the headroom a policy
+that departs from the planner could at best claim, and where in the episode the departures pay.
+
+Each trial replays the history from the episode's start (the env has no state copy), so an
+episode of ``T`` steps costs ``T`` batched episodes over ``3 x maps`` rows.
+"""
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict.nn import TensorDictModuleBase
+from torchrl.envs.utils import step_mdp
+from tqdm import tqdm
+
+from explore.baselines import BASELINES, make_baseline
+from explore.contract import COVERAGE_KEY
+from explore.envs.grid_explorer import GridExplorerEnv
+from explore.evaluation.metrics import coverage_auc
+from explore.pipeline import eval_env_config, sim_params
+
+
+@dataclass
+class Lookahead:
+    """One-step-lookahead episodes on ``E`` maps of ``T`` steps."""
+
+    actions: torch.Tensor
+    """``[E, T]`` int64: the improved policy's actions"""
+    planner_actions: torch.Tensor
+    """``[E, T]`` int64: the planner's action after the same history"""
+    planner_coverage: torch.Tensor
+    """``[E, T + 1]``: the planner's own episodes"""
+    coverage: torch.Tensor
+    """``[E, T + 1]``: the improved policy's episodes"""
+
+    @property
+    def departures(self) -> torch.Tensor:
+        """``[E, T]`` bool: the steps where the improved policy leaves the planner."""
+        return self.actions != self.planner_actions
+
+
+def one_step_lookahead(
+    planner: TensorDictModuleBase,
+    env: GridExplorerEnv,
+    map_index: torch.Tensor,
+    start_seed: int,
+    steps: int,
+    progress: tqdm | None = None,
+) -> Lookahead:
+    """The rollout algorithm's episodes on the maps ``map_index`` ``[E]`` (see the module
+    docstring).
+
+    Args:
+        planner: a baseline with ``reset()`` that acts on the bare env's ``belief`` and ``pose``.
+        env: a :class:`GridExplorerEnv` of batch ``A x E`` (``A`` actions; row ``a + A * i``
+            tries action ``a`` on map ``i``) whose episodes run ``steps`` steps or more.
+        start_seed: seed of every episode's start pose.
+        progress: a tqdm bar advanced by one per episode step simulated.
+    """
+    maps = map_index.numel()
+    num_actions = int(env.action_spec.space.n)
+    if env.batch_size != (num_actions * maps,):
+        raise ValueError(f"env batch must be {num_actions} x {maps} maps, got {env.batch_size}")
+    rows_map = map_index.repeat_interleave(num_actions)
+    trial = torch.arange(num_actions).repeat(maps)
+    actions = torch.zeros(maps, steps, dtype=torch.int64)
+    planner_actions = torch.zeros(maps, steps, dtype=torch.int64)
+    planner_coverage = coverage = None
+    for t in range(steps):
+        env.request_starts(rows_map, torch.full_like(rows_map, start_seed))
+        td = env.reset()
+        planner.reset()
+        curves = [td[COVERAGE_KEY].reshape(-1)]
+        for s in range(steps):
+            td = planner(td)  # every step: the planner keeps its plan and map layers up to date
+            if s < t:
+                td["action"] = actions[:, s].repeat_interleave(num_actions)
+            elif s == t:
+                planner_actions[:, t] = td["action"].view(maps, num_actions)[:, 0]
+                td["action"] = trial.clone()
+            td = env.step(td)
+            curves.append(td["next", COVERAGE_KEY].reshape(-1))
+            td = step_mdp(td)
+            if progress is not None:
+                progress.update(1)
+        curves = torch.stack(curves, 1).view(maps, num_actions, steps + 1)
+        auc = coverage_auc(curves.flatten(0, 1)).view(maps, num_actions)
+        own = planner_actions[:, t]
+        own_auc = auc.gather(1, own[:, None]).squeeze(1)
+        best = auc.max(1)
+        actions[:, t] = torch.where(best.values > own_auc, best.indices, own)
+        if t == 0:
+            planner_coverage = curves[torch.arange(maps), own]
+        coverage = curves[torch.arange(maps), actions[:, t]]
+    return Lookahead(actions, planner_actions, planner_coverage, coverage)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--planner", default="nearest_frontier", choices=sorted(BASELINES))
+    parser.add_argument("--out", type=Path, default=None, help="write the figures as JSON")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("overrides", nargs="*", help="configs/eval.yaml overrides (maps, env)")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    from explore.evaluation.runner import load_eval_maps  # noqa: PLC0415 (the CLI only)
+
+    configs = Path(__file__).resolve().parents[2] / "configs"
+    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
+        cfg = compose(config_name="eval", overrides=args.overrides)
+    maps = load_eval_maps(cfg)
+    params = sim_params(eval_env_config(cfg.env, cfg.steps))
+    planner = make_baseline(args.planner, params)
+    env = GridExplorerEnv(maps, batch_size=3 * len(maps), params=params, seed=cfg.seed)
+    with tqdm(total=cfg.steps**2, desc=f"lookahead on {args.planner}", unit="step") as bar:
+        result = one_step_lookahead(
+            planner, env, torch.arange(len(maps)), cfg.start_seed, cfg.steps, bar
+        )
+    planner_auc, improved_auc = coverage_auc(result.planner_coverage), coverage_auc(result.coverage)
+    gain = improved_auc - planner_auc
+    figures = {
+        "planner": args.planner,
+        "maps": list(maps.names),
+        "planner_auc": planner_auc.mean().item(),
+        "lookahead_auc": improved_auc.mean().item(),
+        "gain": gain.mean().item(),
+        "gain_per_map": gain.tolist(),
+        "departure_share": result.departures.float().mean().item(),
+        "departure_share_by_phase": {
+            f"{a}-{b}": result.departures[:, a:b].float().mean().item()
+            for a, b in ((0, 25), (25, 50), (50, 100), (100, cfg.steps))
+            if a < cfg.steps
+        },
+    }
+    print(
+        f"{args.planner} AUC {figures['planner_auc']:.4f}, one-step lookahead with the map "
+        f"{figures['lookahead_auc']:.4f} (+{figures['gain']:.4f}) on {len(maps)} maps; it departs "
+        f"in {figures['departure_share']:.1%} of steps",
+        file=sys.stderr,
+    )
+    if args.out is not None:
+        args.out.write_text(json.dumps(figures, indent=1))
+    return figures
+
+
+if __name__ == "__main__":
+    main()

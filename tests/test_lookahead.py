@@ -1,0 +1,65 @@
+"""The one-step lookahead over a planner: never worse than it, and a real trajectory."""
+
+import json
+
+import pytest
+import torch
+from test_strong_planners import PARAMS, houses
+
+from explore.baselines import NearestFrontierPlanner
+from explore.contract import COVERAGE_KEY
+from explore.envs import GridExplorerEnv
+from explore.evaluation.lookahead import main, one_step_lookahead
+from explore.evaluation.metrics import coverage_auc
+from explore.evaluation.protocol import run_episodes
+
+STEPS = 24
+
+
+@pytest.fixture(scope="module")
+def lookahead():
+    maps = houses([3, 8])
+    env = GridExplorerEnv(maps, batch_size=3 * len(maps), params=PARAMS, seed=0)
+    result = one_step_lookahead(NearestFrontierPlanner(PARAMS), env, torch.arange(2), 0, STEPS)
+    return maps, result
+
+
+def test_the_lookahead_is_never_worse_than_its_planner_and_departs_only_to_gain(lookahead):
+    maps, result = lookahead
+    # the planner's own episodes, as the evaluation runs them
+    env = GridExplorerEnv(maps, batch_size=len(maps), params=PARAMS, seed=0)
+    alone = run_episodes(NearestFrontierPlanner(PARAMS), env, torch.arange(2), 0, STEPS)
+    assert torch.equal(result.planner_coverage, alone.coverage)
+    gain = coverage_auc(result.coverage) - coverage_auc(result.planner_coverage)
+    assert (gain >= 0).all()
+    # no departure, no gain; a departure only where it finds more (and here it does)
+    assert result.departures.any()
+    assert torch.equal(result.departures.any(1), gain > 0)
+
+
+def test_replaying_its_actions_reproduces_its_episodes(lookahead):
+    maps, result = lookahead
+    env = GridExplorerEnv(maps, batch_size=len(maps), params=PARAMS, seed=0)
+    env.request_starts(torch.arange(2), torch.zeros(2, dtype=torch.int64))
+    td = env.reset()
+    curve = [td[COVERAGE_KEY].reshape(-1)]
+    for t in range(STEPS):
+        td["action"] = result.actions[:, t]
+        td = env.step(td)["next"]
+        curve.append(td[COVERAGE_KEY].reshape(-1))
+    assert torch.equal(torch.stack(curve, 1), result.coverage)
+
+
+def test_the_command_line_writes_its_figures(tmp_path):
+    out = tmp_path / "lookahead.json"
+    figures = main(["--out", str(out), "maps.num_maps=1", "steps=8"])
+    assert json.loads(out.read_text()) == figures
+    assert figures["lookahead_auc"] >= figures["planner_auc"]
+    assert 0.0 <= figures["departure_share"] <= 1.0
+
+
+def test_an_env_of_the_wrong_batch_is_refused():
+    maps = houses([3])
+    env = GridExplorerEnv(maps, batch_size=2, params=PARAMS, seed=0)
+    with pytest.raises(ValueError, match="3 x 1 maps"):
+        one_step_lookahead(NearestFrontierPlanner(PARAMS), env, torch.arange(1), 0, 4)
