@@ -30,6 +30,7 @@ from explore.baselines import BASELINES, make_baseline
 from explore.contract import COVERAGE_KEY
 from explore.envs.grid_explorer import GridExplorerEnv
 from explore.evaluation.metrics import coverage_auc
+from explore.evaluation.runner import load_eval_maps
 from explore.pipeline import eval_env_config, sim_params
 
 
@@ -116,8 +117,6 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("overrides", nargs="*", help="configs/eval.yaml overrides (maps, env)")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
-    from explore.evaluation.runner import load_eval_maps  # noqa: PLC0415 (the CLI only)
-
     configs = Path(__file__).resolve().parents[2] / "configs"
     with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
         cfg = compose(config_name="eval", overrides=args.overrides)
