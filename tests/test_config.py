@@ -171,8 +171,12 @@ def test_the_shipped_policys_config_is_complete_and_in_range():
     assert leaves(stored).items() <= new.items()
     added_since = {"init_from", "optim.lr_end", "optim.lr_annealing_frames", "eval.starts"}
     assert new.keys() - leaves(stored).keys() <= added_since  # added after it was trained
-    assert upgraded.init_from is None and upgraded.optim.lr_end is None
     assert range_problems(upgraded, TrainConfig) == []
+    # a config from before those settings gets what its run had: no init, a constant rate
+    older = {**stored, "optim": {k: stored["optim"][k] for k in ("lr", "eps")}}
+    older.pop("init_from")
+    upgraded = upgrade_config(older)
+    assert upgraded.init_from is None and upgraded.optim.lr_end is None
 
 
 def test_an_older_config_gets_the_values_its_run_had_in_effect():
