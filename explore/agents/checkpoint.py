@@ -5,10 +5,12 @@ Two kinds of file, both plain dicts of tensors and config data:
 * a **training checkpoint** (``train.py``'s ``last.pt`` / ``best.pt``) holds the loss module
   (online and target Q-networks), the optimiser, the exploration module (its epsilon), the
   counters (frames, updates), the best held-out AUC so far (the one ``best.pt`` was saved at),
-  the RNG states and the run's config, whose :data:`SHAPE_KEYS` must match a run that resumes
-  from it. The replay buffer and the robots' ongoing episodes are not saved: a
-  resumed run starts fresh episodes and refills the buffer (with the restored policy) before it
-  takes gradient steps again;
+  the RNG states, the run's config, whose :data:`SHAPE_KEYS` must match a run that resumes
+  from it, and its ``train.py`` arguments (config name and overrides, for the resume command
+  it prints). The robots' ongoing episodes are not saved, and the replay buffer only with
+  ``checkpoint.save_replay`` (:func:`save_replay`, beside ``last.pt``): a resumed run starts
+  fresh episodes and otherwise refills the buffer (with the restored policy) before it takes
+  gradient steps again;
 * an **exported policy** (``format`` = :data:`POLICY_FORMAT`, :func:`explore.policies.
   export_policy`) holds the online Q-network's weights, the run's config and its counters.
 
