@@ -46,6 +46,7 @@ from explore.agents.checkpoint import (
     save_checkpoint,
     save_replay,
 )
+from explore.agents.demonstrations import training_demonstrations
 from explore.agents.dqn import (
     learn_step,
     learning_rate,
@@ -58,7 +59,13 @@ from explore.agents.dqn import (
     make_q_actor,
     set_learning_rate,
 )
-from explore.contract import COVERAGE_KEY, EPISODE_REWARD_KEY, OBSERVATION_KEY, PLANNER_ACTION_KEY
+from explore.contract import (
+    COVERAGE_KEY,
+    DEMO_ACTION_KEY,
+    EPISODE_REWARD_KEY,
+    OBSERVATION_KEY,
+    PLANNER_ACTION_KEY,
+)
 from explore.evaluation.metrics import coverage_at, coverage_auc
 from explore.evaluation.protocol import EpisodeCurves, run_episodes
 from explore.memory import anonymous_rss_gb, keep_freed_memory, peak_rss_gb
@@ -220,6 +227,49 @@ def evaluate(learner: Learner, cfg: DictConfig, env: EnvBase) -> dict[str, float
         learner.best_auc = result["eval/coverage_auc"]
         checkpoint(learner, cfg, "best.pt")
     return result
+
+
+def pretrain(
+    learner: Learner, cfg: DictConfig, eval_env: EnvBase, scalars: Logger, run_dir: Path
+) -> dict[str, float]:
+    """DQfD's pre-training phase (Hester et al. 2018): ``demos.pretrain_updates`` gradient
+    steps on the lookahead's demonstrations alone (:mod:`explore.agents.demonstrations`), in a
+    prioritized buffer of their own, with the margin loss on their actions, at ``optim.lr``.
+    Evaluates every ``demos.eval_interval_updates`` steps; its figures are logged against
+    gradient steps as ``pretrain/*``. Returns the last ones."""
+    demos = training_demonstrations(cfg, seed=cfg.seed)
+    departures = (demos[DEMO_ACTION_KEY] != demos[PLANNER_ACTION_KEY]).float().mean().item()
+    logger.info(
+        "pre-training on %d demonstrated transitions (%.1f%% leave the planner), %d steps",
+        len(demos),
+        100 * departures,
+        cfg.demos.pretrain_updates,
+    )
+    buffer = make_buffer(
+        OmegaConf.merge(cfg.buffer, {"capacity": max(len(demos), cfg.buffer.batch_size)}),
+        tuple(demos[OBSERVATION_KEY].shape[-3:]),
+        cfg.env.frames,
+        cfg.loss.n_steps,
+        hint_channel=planner_hint_channel(cfg.env),
+        levels=observation_levels(eval_env),
+    )
+    buffer.extend(demos)
+    del demos
+    set_learning_rate(learner.optimizer, cfg.optim.lr)
+    demo = (DEMO_ACTION_KEY, cfg.loss.demo_weight, cfg.loss.demo_margin)
+    figures: dict[str, float] = {}
+    for step in tqdm(range(1, cfg.demos.pretrain_updates + 1), desc="pretrain", unit="update"):
+        fresh = learn_step(buffer, learner.loss, learner.optimizer, cfg.loss.max_grad_norm, demo)
+        learner.target_updater.step()
+        learner.updates += 1
+        if step % cfg.demos.eval_interval_updates == 0 or step == cfg.demos.pretrain_updates:
+            fresh.update(evaluate(learner, cfg, eval_env))
+            figures = {f"pretrain/{k.split('/')[-1]}": v for k, v in fresh.items()}
+            log(scalars, figures, learner.updates, run_dir)
+            logger.info(
+                "pre-training step %d: held-out AUC %.4f", step, figures["pretrain/coverage_auc"]
+            )
+    return figures
 
 
 def iteration(learner: Learner, cfg: DictConfig, data: TensorDictBase) -> dict[str, float]:
@@ -435,7 +485,6 @@ def train(cfg: DictConfig, run_dir: Path, arguments: tuple[str, ...] = ()) -> di
     if cfg.resume is not None:
         resume(learner, cfg)
         logger.info("resumed from %s at %d frames", cfg.resume, learner.frames)
-    collector = make_training_collector(cfg, env_fn, learner)
     eval_env = make_eval_env(cfg)
     scalars = get_logger(
         cfg.logger.backend,
@@ -443,9 +492,16 @@ def train(cfg: DictConfig, run_dir: Path, arguments: tuple[str, ...] = ()) -> di
         experiment_name=cfg.logger.experiment_name,
         **({"project": cfg.logger.project} if cfg.logger.backend == "wandb" else {}),
     )
+    figures: dict = {}
+    if cfg.demos.pretrain_updates > 0 and cfg.resume is None:
+        figures.update(pretrain(learner, cfg, eval_env, scalars, run_dir))
+    if cfg.total_frames == 0:  # pre-training only
+        path = checkpoint(learner, cfg, "last.pt")
+        logger.info("pre-training only: no frames collected; checkpoint %s", path)
+        return figures
+    collector = make_training_collector(cfg, env_fn, learner)
     schedule, stop = Schedule(cfg, learner.frames), StopRequest()
     progress = Progress(cfg.total_frames, learner.frames)
-    figures: dict = {}
     start, start_frames, start_updates = time.perf_counter(), learner.frames, learner.updates
     # a resumed run takes no gradient step until its empty buffer holds a few batches
     resting = "refill" if cfg.resume is not None else "train"

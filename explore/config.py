@@ -347,6 +347,21 @@ class CheckpointConfig:
 
 
 @dataclass
+class DemosConfig:
+    """DQfD's pre-training phase on demonstrations of the one-step lookahead over a planner
+    (:mod:`explore.agents.demonstrations`), before any frame is collected."""
+
+    lookahead_actions: list[str] = field(default_factory=list)
+    """``--actions`` files of ``python -m explore.evaluation.lookahead`` on training maps (the
+    held-out and the test houses are refused)"""
+    pretrain_updates: int = ranged(0, 0)
+    """gradient steps on the demonstrations alone (0: none): Double DQN's loss plus
+    loss.demo_weight times the margin loss on the lookahead's actions; a resume skips them"""
+    eval_interval_updates: int = ranged(1000, 1)
+    """a held-out evaluation (best.pt at a new best) every this many of them and after the last"""
+
+
+@dataclass
 class TrainConfig:
     """``configs/train.yaml``: Double DQN with proportional prioritized replay."""
 
@@ -360,8 +375,8 @@ class TrainConfig:
     seed: int = ranged(0, 0)
     threads: int = ranged(2, 1)
     """torch.set_num_threads"""
-    total_frames: int = ranged(600_000, 1)
-    """env steps collected (all robots)"""
+    total_frames: int = ranged(600_000, 0)
+    """env steps collected (all robots); 0 with demos.pretrain_updates: pre-training only"""
     init_random_frames: int = ranged(10_240, 0)
     """no learning before; uniform random actions (eps_init with model.action_mask)"""
     updates_per_batch: int = ranged(24, 1)
@@ -369,6 +384,7 @@ class TrainConfig:
     exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
     eval: PeriodicEvalConfig = field(default_factory=PeriodicEvalConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
+    demos: DemosConfig = field(default_factory=DemosConfig)
     resume: str | None = None
     """path of a checkpoint to continue from; the run continues in that checkpoint's run
     directory (``hydra.run.dir`` says otherwise)"""
@@ -616,7 +632,16 @@ def train_config_problems(cfg: DictConfig) -> list[str]:
             f"collector.frames_per_batch={cfg.collector.frames_per_batch} must be a multiple of "
             f"env.num_envs x workers = {robots}"
         )
-    if cfg.total_frames < cfg.collector.frames_per_batch:
+    demos = cfg.demos
+    if demos.pretrain_updates > 0 and not demos.lookahead_actions:
+        problems.append("demos.pretrain_updates > 0 needs demos.lookahead_actions (their files)")
+    for path in demos.lookahead_actions:
+        if not Path(path).is_file():
+            problems.append(f"demos.lookahead_actions: no such file {path!r}")
+    if demos.pretrain_updates > 0 and cfg.loss.demo_weight <= 0:
+        problems.append("demos.pretrain_updates > 0 needs loss.demo_weight > 0 (the margin loss)")
+    pretraining_only = cfg.total_frames == 0 and demos.pretrain_updates > 0
+    if cfg.total_frames < cfg.collector.frames_per_batch and not pretraining_only:
         problems.append(
             f"total_frames={cfg.total_frames} is less than one batch "
             f"(collector.frames_per_batch={cfg.collector.frames_per_batch})"

@@ -66,6 +66,7 @@ GLOBAL_MAP_KEY: Final = "global_map"
 FRONTIER_FIELD_KEY: Final = "frontier_field"
 PLANNER_HINT_KEY: Final = "planner_hint"
 PLANNER_ACTION_KEY: Final = "planner_action"
+DEMO_ACTION_KEY: Final = "demo_action"  # a demonstration's action (explore.agents.demonstrations)
 FRONTIER_PROGRESS_KEY: Final = "frontier_progress"  # FrontierFieldTransform's progress, m
 APF_REWARD_KEY: Final = "apf_reward"  # APFRewardTransform's R_e (the reference paper's eq 9)
 OBSERVATION_KEY: Final = "observation"

@@ -150,6 +150,9 @@ def test_an_old_policys_config_upgrades_keeping_every_value():
     assert new.keys() - leaves(stored).keys() == {
         "checkpoint.interval_minutes",
         "checkpoint.save_replay",
+        "demos.eval_interval_updates",
+        "demos.lookahead_actions",
+        "demos.pretrain_updates",
         "env.kernel",
         "env.planner_hint.planner",
         "eval.starts",
@@ -170,6 +173,8 @@ def test_the_shipped_policys_config_is_complete_and_in_range():
     new = leaves(OmegaConf.to_container(upgraded))
     assert leaves(stored).items() <= new.items()
     added_since = {"init_from", "optim.lr_end", "optim.lr_annealing_frames", "eval.starts"}
+    added_since |= {f"demos.{k}" for k in ("lookahead_actions", "pretrain_updates")}
+    added_since.add("demos.eval_interval_updates")
     assert new.keys() - leaves(stored).keys() <= added_since  # added after it was trained
     assert range_problems(upgraded, TrainConfig) == []
     # a config from before those settings gets what its run had: no init, a constant rate

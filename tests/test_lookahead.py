@@ -6,8 +6,9 @@ import pytest
 import torch
 from test_strong_planners import PARAMS, houses
 
+from explore.agents.demonstrations import read_lookahead_actions
 from explore.baselines import NearestFrontierPlanner
-from explore.contract import COVERAGE_KEY
+from explore.contract import ACTION_MASK_KEY, COVERAGE_KEY
 from explore.envs import GridExplorerEnv
 from explore.evaluation.lookahead import main, one_step_lookahead
 from explore.evaluation.metrics import coverage_auc
@@ -50,10 +51,35 @@ def test_replaying_its_actions_reproduces_its_episodes(lookahead):
     assert torch.equal(torch.stack(curve, 1), result.coverage)
 
 
+def test_after_its_trial_steps_it_follows_the_planner_and_never_departs_into_a_known_wall():
+    maps = houses([3, 8])
+    env = GridExplorerEnv(maps, batch_size=3 * len(maps), params=PARAMS, seed=0)
+    planner = NearestFrontierPlanner(PARAMS)
+    result = one_step_lookahead(planner, env, torch.arange(2), 0, STEPS, trial_steps=5)
+    assert result.departures[:, :5].any() and not result.departures[:, 5:].any()
+    # replayed: the first 5 actions forced, then the planner's own, which are the result's
+    env = GridExplorerEnv(maps, batch_size=len(maps), params=PARAMS, seed=0)
+    env.request_starts(torch.arange(2), torch.zeros(2, dtype=torch.int64))
+    td = env.reset()
+    planner.reset()
+    for t in range(STEPS):
+        td = planner(td)
+        if t < 5:
+            assert td[ACTION_MASK_KEY].gather(1, result.actions[:, t : t + 1]).all()
+            td["action"] = result.actions[:, t]
+        assert torch.equal(td["action"], result.actions[:, t])
+        td = env.step(td)["next"]
+    assert torch.equal(td[COVERAGE_KEY].reshape(-1), result.coverage[:, -1])
+
+
 def test_the_command_line_writes_its_figures(tmp_path):
     out = tmp_path / "lookahead.json"
-    figures = main(["--out", str(out), "maps.num_maps=1", "steps=8"])
+    actions = tmp_path / "actions.pt"
+    argv = ["--out", str(out), "--actions", str(actions), "--trial-steps", "4"]
+    figures = main([*argv, "maps.num_maps=1", "steps=8"])
     assert json.loads(out.read_text()) == figures
+    labels = read_lookahead_actions(actions)
+    assert labels["actions"].shape == (1, 8) and labels["trial_steps"] == 4
     assert figures["lookahead_auc"] >= figures["planner_auc"]
     assert 0.0 <= figures["departure_share"] <= 1.0
 

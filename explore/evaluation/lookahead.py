@@ -5,7 +5,9 @@
 
 The rollout algorithm (Bertsekas): at every step ``t`` of an episode, try each action after the
 history so far, follow the planner from ``t + 1`` to the end of the budget, and keep the action
-whose whole episode has the best coverage AUC (the planner's own action on ties). The simulator
+whose whole episode has the best coverage AUC (the planner's own action on ties; never a
+forward move into a wall the belief knows, which the action mask of a policy rules out, and which
+would only wait a step). The simulator
 is deterministic, so each trial is exact, and the result is never worse than the planner. It
 reads the true map through its trials, which a robot cannot: it measures the headroom a policy
 that departs from the planner could at best claim, and where in the episode the departures pay.
@@ -27,7 +29,7 @@ from torchrl.envs.utils import step_mdp
 from tqdm import tqdm
 
 from explore.baselines import BASELINES, make_baseline
-from explore.contract import COVERAGE_KEY
+from explore.contract import ACTION_MASK_KEY, COVERAGE_KEY
 from explore.envs.grid_explorer import GridExplorerEnv
 from explore.evaluation.metrics import coverage_auc
 from explore.evaluation.runner import load_eval_maps
@@ -60,6 +62,7 @@ def one_step_lookahead(
     start_seed: int,
     steps: int,
     progress: tqdm | None = None,
+    trial_steps: int | None = None,
 ) -> Lookahead:
     """The rollout algorithm's episodes on the maps ``map_index`` ``[E]`` (see the module
     docstring).
@@ -70,6 +73,9 @@ def one_step_lookahead(
             tries action ``a`` on map ``i``) whose episodes run ``steps`` steps or more.
         start_seed: seed of every episode's start pose.
         progress: a tqdm bar advanced by one per episode step simulated.
+        trial_steps: try departures only at the first ``trial_steps`` steps (default all) and
+            follow the planner after them: ``trial_steps`` batched episodes instead of
+            ``steps``, for the early steps where most departures pay.
     """
     maps = map_index.numel()
     num_actions = int(env.action_spec.space.n)
@@ -80,17 +86,21 @@ def one_step_lookahead(
     actions = torch.zeros(maps, steps, dtype=torch.int64)
     planner_actions = torch.zeros(maps, steps, dtype=torch.int64)
     planner_coverage = coverage = None
-    for t in range(steps):
+    trial_steps = steps if trial_steps is None else min(trial_steps, steps)
+    for t in range(trial_steps):
         env.request_starts(rows_map, torch.full_like(rows_map, start_seed))
         td = env.reset()
         planner.reset()
         curves = [td[COVERAGE_KEY].reshape(-1)]
+        followed = torch.zeros(maps * num_actions, steps, dtype=torch.int64)
         for s in range(steps):
             td = planner(td)  # every step: the planner keeps its plan and map layers up to date
+            followed[:, s] = td["action"]
             if s < t:
                 td["action"] = actions[:, s].repeat_interleave(num_actions)
             elif s == t:
                 planner_actions[:, t] = td["action"].view(maps, num_actions)[:, 0]
+                allowed = td[ACTION_MASK_KEY].view(maps, num_actions, num_actions)[:, 0]
                 td["action"] = trial.clone()
             td = env.step(td)
             curves.append(td["next", COVERAGE_KEY].reshape(-1))
@@ -101,11 +111,14 @@ def one_step_lookahead(
         auc = coverage_auc(curves.flatten(0, 1)).view(maps, num_actions)
         own = planner_actions[:, t]
         own_auc = auc.gather(1, own[:, None]).squeeze(1)
-        best = auc.max(1)
+        best = auc.masked_fill(~allowed, -torch.inf).max(1)  # no departure into a known wall
         actions[:, t] = torch.where(best.values > own_auc, best.indices, own)
         if t == 0:
             planner_coverage = curves[torch.arange(maps), own]
         coverage = curves[torch.arange(maps), actions[:, t]]
+    if trial_steps < steps:  # the planner's own actions after the last trial
+        chosen = followed.view(maps, num_actions, steps)[torch.arange(maps), actions[:, t]]
+        actions[:, trial_steps:] = planner_actions[:, trial_steps:] = chosen[:, trial_steps:]
     return Lookahead(actions, planner_actions, planner_coverage, coverage)
 
 
@@ -114,6 +127,12 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--planner", default="nearest_frontier", choices=sorted(BASELINES))
     parser.add_argument("--out", type=Path, default=None, help="write the figures as JSON")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument(
+        "--trial-steps", type=int, default=None, help="try departures at the first N steps only"
+    )
+    parser.add_argument(
+        "--actions", type=Path, default=None, help="save the maps' actions (torch.save) here"
+    )
     parser.add_argument("overrides", nargs="*", help="configs/eval.yaml overrides (maps, env)")
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
@@ -124,14 +143,28 @@ def main(argv: list[str] | None = None) -> dict:
     params = sim_params(eval_env_config(cfg.env, cfg.steps))
     planner = make_baseline(args.planner, params)
     env = GridExplorerEnv(maps, batch_size=3 * len(maps), params=params, seed=cfg.seed)
-    with tqdm(total=cfg.steps**2, desc=f"lookahead on {args.planner}", unit="step") as bar:
+    trials = min(args.trial_steps or cfg.steps, cfg.steps)
+    with tqdm(total=trials * cfg.steps, desc=f"lookahead on {args.planner}", unit="step") as bar:
         result = one_step_lookahead(
-            planner, env, torch.arange(len(maps)), cfg.start_seed, cfg.steps, bar
+            planner, env, torch.arange(len(maps)), cfg.start_seed, cfg.steps, bar, trials
+        )
+    if args.actions is not None:
+        torch.save(
+            {
+                "maps": list(maps.names),
+                "start_seed": cfg.start_seed,
+                "planner": args.planner,
+                "trial_steps": trials,
+                "actions": result.actions,
+                "planner_actions": result.planner_actions,
+            },
+            args.actions,
         )
     planner_auc, improved_auc = coverage_auc(result.planner_coverage), coverage_auc(result.coverage)
     gain = improved_auc - planner_auc
     figures = {
         "planner": args.planner,
+        "trial_steps": trials,
         "maps": list(maps.names),
         "planner_auc": planner_auc.mean().item(),
         "lookahead_auc": improved_auc.mean().item(),
