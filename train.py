@@ -5,6 +5,8 @@
     python train.py env.global_map=false env.apf.lambda_=1.0   # the reference paper's variants
     python train.py resume=checkpoints/last.pt       # continue a run (+ the overrides it printed)
     python train.py --config-name hinted init_from=dqn_houseexpo   # fine-tune a policy
+    python train.py --config-name hinted init_from=dqn_houseexpo total_frames=0 \
+        'demos.lookahead_actions=[actions.pt]' demos.pretrain_updates=4000   # DQfD pre-training
 
 Collect with TorchRL's collector, extend the prioritized buffer, sample, Double DQN loss,
 gradient step, write |TD error| back as priorities, update the target, anneal epsilon and beta,
@@ -479,13 +481,15 @@ def train(cfg: DictConfig, run_dir: Path, arguments: tuple[str, ...] = ()) -> di
         torch.get_num_threads(),
         os.environ.get("OMP_WAIT_POLICY"),
     )
-    env_fn = partial(make_env, cfg.env, make_maps(cfg.env, "train"), seed=cfg.seed)
-    learner = make_learner(cfg, env_fn())
+    eval_env = make_eval_env(cfg)
+    if cfg.total_frames > 0:
+        env_fn = partial(make_env, cfg.env, make_maps(cfg.env, "train"), seed=cfg.seed)
+    # pre-training only collects nothing: the held-out env's specs are the training env's
+    learner = make_learner(cfg, env_fn() if cfg.total_frames > 0 else eval_env)
     learner.arguments = tuple(arguments)
     if cfg.resume is not None:
         resume(learner, cfg)
         logger.info("resumed from %s at %d frames", cfg.resume, learner.frames)
-    eval_env = make_eval_env(cfg)
     scalars = get_logger(
         cfg.logger.backend,
         logger_name=str(run_dir),

@@ -80,6 +80,7 @@ def test_the_command_line_writes_its_figures(tmp_path):
     assert json.loads(out.read_text()) == figures
     labels = read_lookahead_actions(actions)
     assert labels["actions"].shape == (1, 8) and labels["trial_steps"] == 4
+    assert labels["actions"].dtype == torch.int64  # stored as int8
     assert figures["lookahead_auc"] >= figures["planner_auc"]
     assert 0.0 <= figures["departure_share"] <= 1.0
 

@@ -33,7 +33,7 @@ _FIELDS = {"maps": list, "start_seed": int, "planner": str, "actions": torch.Ten
 
 def read_lookahead_actions(path: str | Path) -> dict:
     """The lookahead's ``--actions`` file: ``maps`` (names, ``E``), ``start_seed``, ``planner``,
-    ``actions`` and ``planner_actions`` (``[E, T]`` int64).
+    ``actions`` and ``planner_actions`` (``[E, T]``, stored int8, returned int64).
 
     Raises:
         ValueError: the file is not one, naming what is missing or malformed.
@@ -51,6 +51,7 @@ def read_lookahead_actions(path: str | Path) -> dict:
     for key in ("actions", "planner_actions"):
         if labels[key].ndim != 2 or tuple(labels[key].shape) != shape:
             raise ValueError(f"{path}: {key} must be [maps, steps] = {list(shape)}")
+        labels[key] = labels[key].to(torch.int64)  # stored as int8
     return labels
 
 

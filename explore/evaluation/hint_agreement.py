@@ -1,12 +1,19 @@
-"""How often a hinted policy does what its planner hint says, by phase of the episode.
+"""How often a hinted policy does what its planner hint says, by phase of the episode, and
+what its departures are worth when it trusts the planner by a bonus.
 
     python -m explore.evaluation.hint_agreement dqn_houseexpo \\
         --id-file small_medium_test_100
+    python -m explore.evaluation.hint_agreement CHECKPOINT --id-file small_medium_train_200 \\
+        --bonus 0 1 2 4
 
 A policy trained with :class:`~explore.transforms.PlannerHintTransform` sees the action of a
 frontier planner at every step; this measures, on the eval protocol's episodes (fixed starts,
 greedy, the full step budget), the fraction of steps whose ``action`` equals
 ``planner_action`` over each phase.
+
+With ``--bonus``, the policy acts through :class:`HintBonus` for each bonus in turn, and each
+one's AUC is compared map by map with following the hint (the planner itself, on the same
+episodes' starts): its paired difference, 95% bootstrap interval and maps better / worse.
 """
 
 import argparse
@@ -20,6 +27,8 @@ from torchrl.envs import EnvBase
 
 from explore.agents.checkpoint import read_checkpoint
 from explore.contract import PLANNER_ACTION_KEY
+from explore.evaluation.metrics import coverage_auc
+from explore.evaluation.paired import bootstrap_interval
 from explore.evaluation.protocol import run_episodes
 from explore.maps.houseexpo import HOUSEEXPO_PATH_VARIABLE
 from explore.pipeline import load_maps
@@ -44,6 +53,29 @@ class _AgreementRecorder(TensorDictModuleBase):
         hint = tensordict.get(PLANNER_ACTION_KEY)
         self.same.append(tensordict.get("action").reshape(-1) == hint.reshape(-1))
         return tensordict
+
+
+class HintBonus(TensorDictModuleBase):
+    """A hinted Q-actor that trusts its planner by ``bonus``: it takes
+    ``argmax_a Q(s, a) + bonus * [a == planner_action]`` (Q-values as the actor writes them in
+    ``action_value`` ``[B, A]``, in the units of its returns, m^2 of explored area), so it
+    leaves the planner only where its own values favour another action by more than
+    ``bonus``. 0 is the actor's greedy policy; ``inf`` follows the hint."""
+
+    def __init__(self, actor: TensorDictModuleBase, bonus: float) -> None:
+        super().__init__()
+        self.actor, self.bonus = actor, float(bonus)
+        self.in_keys = [*actor.in_keys, PLANNER_ACTION_KEY]
+        self.out_keys = list(actor.out_keys)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        hint = tensordict.get(PLANNER_ACTION_KEY).reshape(-1)
+        if self.bonus == float("inf"):
+            return tensordict.set("action", hint.clone())
+        tensordict = self.actor(tensordict)
+        values = tensordict.get("action_value")
+        bonus = torch.zeros_like(values).scatter_(1, hint[:, None], self.bonus)
+        return tensordict.set("action", (values + bonus).argmax(1))
 
 
 def hint_agreement(
@@ -77,6 +109,9 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     )
     parser.add_argument("--limit", type=int, default=None, help="keep the first maps only")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument(
+        "--bonus", type=float, nargs="+", default=None, help="act through HintBonus with each"
+    )
     args = parser.parse_args(argv)
     torch.set_num_threads(args.threads)
     trained = OmegaConf.create(read_checkpoint(resolve_policy(args.policy))["config"])
@@ -84,10 +119,47 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     # the maps at the policy's own resolution
     maps = load_maps(env_cfg, id_file=args.id_file, limit=args.limit)
     actor, env = load_policy(args.policy, maps=maps, num_envs=len(maps))
+    if args.bonus is not None:
+        return bonus_comparison(actor, env, args.bonus)
     result = hint_agreement(actor, env)
     for phase, value in result.items():
         print(f"steps {phase}: the action is the planner's in {value:.3f} of steps")
     return result
+
+
+def bonus_comparison(
+    actor: TensorDictModuleBase, env: EnvBase, bonuses: list[float], steps: int = 200
+) -> dict[str, dict[str, float]]:
+    """Each :class:`HintBonus` of ``actor`` against following the hint, on ``env``'s maps (row
+    ``i`` on map ``i``, start seed 0): AUC, its paired difference to the planner's with a 95%
+    bootstrap interval over maps, maps better / worse, and the share of steps departing.
+    Printed, and returned by bonus."""
+    index = torch.arange(env.batch_size[0])
+    planner = coverage_auc(
+        run_episodes(HintBonus(actor, float("inf")), env, index, 0, steps).coverage
+    )
+    print(f"following the hint (the planner): AUC {planner.mean():.4f}")
+    figures = {}
+    for bonus in bonuses:
+        recorder = _AgreementRecorder(HintBonus(actor, bonus))
+        auc = coverage_auc(run_episodes(recorder, env, index, 0, steps).coverage)
+        gain = auc - planner
+        low, high = bootstrap_interval(gain)
+        figures[str(bonus)] = row = {
+            "auc": auc.mean().item(),
+            "gain": gain.mean().item(),
+            "low": low,
+            "high": high,
+            "better": int((gain > 0).sum()),
+            "worse": int((gain < 0).sum()),
+            "departures": 1.0 - torch.stack(recorder.same).float().mean().item(),
+        }
+        print(
+            f"bonus {bonus:g}: AUC {row['auc']:.4f}, {row['gain']:+.4f} [{low:+.4f}, {high:+.4f}] "
+            f"against the planner, {row['better']} maps better / {row['worse']} worse, departs "
+            f"in {row['departures']:.2%} of steps"
+        )
+    return figures
 
 
 if __name__ == "__main__":

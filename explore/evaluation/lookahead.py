@@ -13,7 +13,10 @@ reads the true map through its trials, which a robot cannot: it measures the hea
 that departs from the planner could at best claim, and where in the episode the departures pay.
 
 Each trial replays the history from the episode's start (the env has no state copy), so an
-episode of ``T`` steps costs ``T`` batched episodes over ``3 x maps`` rows.
+episode of ``T`` steps costs ``T`` batched episodes over ``3 x maps`` rows; ``--trial-steps N``
+tries departures at the first ``N`` steps only (``N`` batched episodes), where most of those that
+pay lie. ``--actions`` saves every map's actions, the demonstrations of
+:mod:`explore.agents.demonstrations`.
 """
 
 import argparse
@@ -155,8 +158,8 @@ def main(argv: list[str] | None = None) -> dict:
                 "start_seed": cfg.start_seed,
                 "planner": args.planner,
                 "trial_steps": trials,
-                "actions": result.actions,
-                "planner_actions": result.planner_actions,
+                "actions": result.actions.to(torch.int8),  # actions are 0-2
+                "planner_actions": result.planner_actions.to(torch.int8),
             },
             args.actions,
         )
