@@ -58,7 +58,7 @@ class _AgreementRecorder(TensorDictModuleBase):
 class HintBonus(TensorDictModuleBase):
     """A hinted Q-actor that trusts its planner by ``bonus``: it takes
     ``argmax_a Q(s, a) + bonus * [a == planner_action]`` (Q-values as the actor writes them in
-    ``action_value`` ``[B, A]``, in the units of its returns, m^2 of explored area), so it
+    ``action_value`` ``[B, A]``, in the units of its returns: explored m^2 plus any shaping), so it
     leaves the planner only where its own values favour another action by more than
     ``bonus``. 0 is the actor's greedy policy; ``inf`` follows the hint."""
 
