@@ -471,7 +471,9 @@ def train(cfg: DictConfig, run_dir: Path, arguments: tuple[str, ...] = ()) -> di
     ``cfg`` is a ``configs/train.yaml`` config that :func:`explore.config.validate_train_config`
     accepts (``python train.py`` checks it when Hydra has composed it). SIGINT / SIGTERM end
     the run after the current batch with ``last.pt`` written (:class:`StopRequest`); the
-    returned figures then hold ``stopped_by`` (the signal's exit code).
+    returned figures then hold ``stopped_by`` (the signal's exit code). With
+    ``demos.pretrain_updates`` a fresh run first pre-trains on demonstrations (:func:`pretrain`);
+    ``total_frames=0`` ends it there, with ``last.pt``.
     """
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
