@@ -236,7 +236,8 @@ def pretrain(
 ) -> dict[str, float]:
     """DQfD's pre-training phase (Hester et al. 2018): ``demos.pretrain_updates`` gradient
     steps on the lookahead's demonstrations alone (:mod:`explore.agents.demonstrations`), in a
-    prioritized buffer of their own, with the margin loss on their actions, at ``optim.lr``.
+    prioritized buffer of their own (1-step transitions), with the margin loss on their actions,
+    at ``optim.lr``.
     Evaluates every ``demos.eval_interval_updates`` steps; its figures are logged against
     gradient steps as ``pretrain/*``. Returns the last ones."""
     demos = training_demonstrations(cfg, seed=cfg.seed)
@@ -251,7 +252,7 @@ def pretrain(
         OmegaConf.merge(cfg.buffer, {"capacity": max(len(demos), cfg.buffer.batch_size)}),
         tuple(demos[OBSERVATION_KEY].shape[-3:]),
         cfg.env.frames,
-        cfg.loss.n_steps,
+        1,  # recorded 1-step transitions, whatever loss.n_steps the collection phase uses
         hint_channel=planner_hint_channel(cfg.env),
         levels=observation_levels(eval_env),
     )
