@@ -112,6 +112,9 @@ def test_a_malformed_actions_file_is_refused(setting, tmp_path):
     torch.save({**labels, "actions": labels["actions"][:1]}, path)
     with pytest.raises(ValueError, match=r"actions must be \[maps, steps\]"):
         read_lookahead_actions(path)
+    torch.save({**labels, "trial_auc": torch.zeros(len(labels["maps"]), 999, 3)}, path)
+    with pytest.raises(ValueError, match=r"trial_auc must be \[maps, trial steps"):
+        read_lookahead_actions(path)
     path.write_text("not a tensor file")
     with pytest.raises(ValueError, match="not a lookahead --actions file"):
         read_lookahead_actions(path)

@@ -51,6 +51,22 @@ def test_replaying_its_actions_reproduces_its_episodes(lookahead):
     assert torch.equal(torch.stack(curve, 1), result.coverage)
 
 
+def test_its_trial_values_are_the_episodes_each_action_leads_to(lookahead):
+    _, result = lookahead
+    values = result.trial_auc
+    assert values.shape == (2, STEPS, 3)
+    chosen = values.gather(2, result.actions[:, :, None]).squeeze(2)
+    own = values.gather(2, result.planner_actions[:, :, None]).squeeze(2)
+    # the planner's own action at step 0 is the planner's episode, the last choice the result's
+    assert torch.allclose(own[:, 0], coverage_auc(result.planner_coverage))
+    assert torch.allclose(chosen[:, -1], coverage_auc(result.coverage))
+    # taking the choice at t - 1 and following the planner is following the planner from t
+    assert torch.allclose(own[:, 1:], chosen[:, :-1])
+    # the choice is the best allowed action; a masked one (NaN) is never chosen
+    assert torch.equal(chosen, values.nan_to_num(-torch.inf).amax(2))
+    assert values.isnan().any() and not chosen.isnan().any()
+
+
 def test_after_its_trial_steps_it_follows_the_planner_and_never_departs_into_a_known_wall():
     maps = houses([3, 8])
     env = GridExplorerEnv(maps, batch_size=3 * len(maps), params=PARAMS, seed=0)
@@ -80,6 +96,7 @@ def test_the_command_line_writes_its_figures(tmp_path):
     assert json.loads(out.read_text()) == figures
     labels = read_lookahead_actions(actions)
     assert labels["actions"].shape == (1, 8) and labels["trial_steps"] == 4
+    assert labels["trial_auc"].shape == (1, 4, 3)
     assert labels["actions"].dtype == torch.int64  # stored as int8
     assert figures["lookahead_auc"] >= figures["planner_auc"]
     assert 0.0 <= figures["departure_share"] <= 1.0

@@ -33,7 +33,9 @@ _FIELDS = {"maps": list, "start_seed": int, "planner": str, "actions": torch.Ten
 
 def read_lookahead_actions(path: str | Path) -> dict:
     """The lookahead's ``--actions`` file: ``maps`` (names, ``E``), ``start_seed``, ``planner``,
-    ``actions`` and ``planner_actions`` (``[E, T]``, stored int8, returned int64).
+    ``actions`` and ``planner_actions`` (``[E, T]``, stored int8, returned int64), and where the
+    file has them (written since they were added) the trials' values ``trial_auc`` (``[E, N,
+    A]`` float, ``N <= T`` trial steps).
 
     Raises:
         ValueError: the file is not one, naming what is missing or malformed.
@@ -52,6 +54,14 @@ def read_lookahead_actions(path: str | Path) -> dict:
         if labels[key].ndim != 2 or tuple(labels[key].shape) != shape:
             raise ValueError(f"{path}: {key} must be [maps, steps] = {list(shape)}")
         labels[key] = labels[key].to(torch.int64)  # stored as int8
+    values = labels.get("trial_auc")
+    if values is not None and not (
+        isinstance(values, torch.Tensor)
+        and values.ndim == 3
+        and values.shape[0] == shape[0]
+        and values.shape[1] <= shape[1]
+    ):
+        raise ValueError(f"{path}: trial_auc must be [maps, trial steps <= {shape[1]}, actions]")
     return labels
 
 

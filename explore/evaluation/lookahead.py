@@ -16,7 +16,8 @@ Each trial replays the history from the episode's start (the env has no state co
 episode of ``T`` steps costs ``T`` batched episodes over ``3 x maps`` rows; ``--trial-steps N``
 tries departures at the first ``N`` steps only (``N`` batched episodes), where most of those that
 pay lie. ``--actions`` saves every map's actions, the demonstrations of
-:mod:`explore.agents.demonstrations`.
+:mod:`explore.agents.demonstrations`, and every trial's value (``trial_auc``: the AUC each
+action leads to at each trial step, the planner's exact ``Q(s, a)`` on that map).
 """
 
 import argparse
@@ -51,6 +52,11 @@ class Lookahead:
     """``[E, T + 1]``: the planner's own episodes"""
     coverage: torch.Tensor
     """``[E, T + 1]``: the improved policy's episodes"""
+    trial_auc: torch.Tensor
+    """``[E, N, A]`` float32: at each of the ``N`` trial steps, the coverage AUC of the whole
+    episode that takes action ``a`` there (after the improved policy's history) and follows the
+    planner after it; NaN where the action mask rules ``a`` out. Exact values ``Q(s_t, a)`` of
+    the planner, read from the true map"""
 
     @property
     def departures(self) -> torch.Tensor:
@@ -90,6 +96,7 @@ def one_step_lookahead(
     planner_actions = torch.zeros(maps, steps, dtype=torch.int64)
     planner_coverage = coverage = None
     trial_steps = steps if trial_steps is None else min(trial_steps, steps)
+    trial_auc = torch.zeros(maps, trial_steps, num_actions)
     for t in range(trial_steps):
         env.request_starts(rows_map, torch.full_like(rows_map, start_seed))
         td = env.reset()
@@ -115,6 +122,7 @@ def one_step_lookahead(
         own = planner_actions[:, t]
         own_auc = auc.gather(1, own[:, None]).squeeze(1)
         best = auc.masked_fill(~allowed, -torch.inf).max(1)  # no departure into a known wall
+        trial_auc[:, t] = auc.masked_fill(~allowed, torch.nan)
         actions[:, t] = torch.where(best.values > own_auc, best.indices, own)
         if t == 0:
             planner_coverage = curves[torch.arange(maps), own]
@@ -122,7 +130,7 @@ def one_step_lookahead(
     if trial_steps < steps:  # the planner's own actions after the last trial
         chosen = followed.view(maps, num_actions, steps)[torch.arange(maps), actions[:, t]]
         actions[:, trial_steps:] = planner_actions[:, trial_steps:] = chosen[:, trial_steps:]
-    return Lookahead(actions, planner_actions, planner_coverage, coverage)
+    return Lookahead(actions, planner_actions, planner_coverage, coverage, trial_auc)
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -160,6 +168,7 @@ def main(argv: list[str] | None = None) -> dict:
                 "trial_steps": trials,
                 "actions": result.actions.to(torch.int8),  # actions are 0-2
                 "planner_actions": result.planner_actions.to(torch.int8),
+                "trial_auc": result.trial_auc,
             },
             args.actions,
         )
