@@ -21,6 +21,7 @@ from omegaconf import DictConfig
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import step_mdp
+from tqdm import tqdm
 
 from explore.contract import ACTION_MASK_KEY, DEMO_ACTION_KEY, PLANNER_ACTION_KEY
 from explore.envs.grid_explorer import GridExplorerEnv
@@ -93,7 +94,14 @@ def record_demonstrations(env: EnvBase, labels: dict) -> TensorDictBase:
     td = env.reset()
     alive = torch.ones(num, dtype=torch.bool)
     transitions = []
-    for step, action in enumerate(labels["actions"].unbind(1)):
+    steps = tqdm(
+        enumerate(labels["actions"].unbind(1)),
+        total=labels["actions"].shape[1],
+        desc=f"replaying {num} houses' demonstrations",
+        unit="step",
+        leave=False,
+    )
+    for step, action in steps:
         if PLANNER_ACTION_KEY in td.keys():
             seen, followed = td[PLANNER_ACTION_KEY].reshape(num), labels["planner_actions"][:, step]
             if (seen != followed)[alive].any():
@@ -112,6 +120,7 @@ def record_demonstrations(env: EnvBase, labels: dict) -> TensorDictBase:
         td = step_mdp(td)
         if not alive.any():
             break
+    steps.close()
     return torch.cat(transitions)
 
 
