@@ -178,3 +178,14 @@ def test_demonstrations_of_held_out_maps_or_without_files_are_refused(setting, t
                 tmp_path, labels, "demos.lookahead_actions=[]", "demos.pretrain_updates=2"
             )
         )
+
+
+def test_the_first_steps_alone_are_the_full_replays_first_steps(setting, tmp_path):
+    _, maps, labels, _ = setting
+    cfg = _pretraining_config(tmp_path, labels)
+    full, first = training_demonstrations(cfg), training_demonstrations(cfg, steps=5)
+    assert first.batch_size == (5 * len(maps),)
+    assert (first["step_count"] < 5).all()
+    head = full[: 5 * len(maps)]  # step-major: the first five steps' rows
+    for key in ("action", "observation", ("next", "observation"), ("next", "reward")):
+        assert torch.equal(first[key], head[key])

@@ -124,9 +124,12 @@ def record_demonstrations(env: EnvBase, labels: dict) -> TensorDictBase:
     return torch.cat(transitions)
 
 
-def training_demonstrations(cfg: DictConfig, seed: int = 0) -> TensorDictBase:
+def training_demonstrations(
+    cfg: DictConfig, seed: int = 0, steps: int | None = None
+) -> TensorDictBase:
     """The transitions of every ``cfg.demos.lookahead_actions`` file, recorded in the training
-    env of ``cfg`` (a ``train.py`` config) on the files' maps.
+    env of ``cfg`` (a ``train.py`` config) on the files' maps; of each episode's first
+    ``steps`` steps only, if given.
 
     Raises:
         ValueError: a file's maps are not training maps of ``cfg.env`` (held-out, test-split or
@@ -139,6 +142,9 @@ def training_demonstrations(cfg: DictConfig, seed: int = 0) -> TensorDictBase:
     recorded = []
     for path in cfg.demos.lookahead_actions:
         labels = read_lookahead_actions(path)
+        if steps is not None:
+            cut = {key: labels[key][:, :steps] for key in ("actions", "planner_actions")}
+            labels = {**labels, **cut}
         names = list(labels["maps"])
         if held_out := sorted(set(names) & forbidden):
             raise ValueError(

@@ -224,7 +224,9 @@ def main(argv: list[str] | None = None) -> dict:
     for path in files:
         labels = read_lookahead_actions(path)
         one = OmegaConf.merge(cfg, {"demos": {"lookahead_actions": [str(path)]}})
-        states = trial_states(training_demonstrations(one, seed=cfg.seed), labels)
+        trials = labels["trial_auc"].shape[1] if "trial_auc" in labels else None
+        transitions = training_demonstrations(one, seed=cfg.seed, steps=trials)
+        states = trial_states(transitions, labels)
         parts.append(states)
         houses.append(states.get(MAP_INDEX_KEY).reshape(-1) + offset)
         offset += len(labels["maps"])
