@@ -22,6 +22,7 @@ from pathlib import Path
 
 import torch
 from omegaconf import DictConfig, OmegaConf
+from torchrl.data import Categorical
 from torchrl.envs import (
     CatFrames,
     CatTensors,
@@ -294,6 +295,9 @@ def observation_levels(env: TransformedEnv) -> tuple[int, ...]:
         spec = transform.transform_observation_spec(spec)
     levels = []
     for key in cat.in_keys:
+        if isinstance(spec[key], Categorical):  # values 0 .. n - 1 in every channel
+            levels += [int(spec[key].space.n)] * spec[key].shape[-3]
+            continue
         high = spec[key].space.high.flatten(0, -4).amax((0, -1, -2))  # [channels]
         levels += (high.to(torch.int64) + 1).tolist()
     return tuple(levels)

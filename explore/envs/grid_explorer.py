@@ -165,8 +165,13 @@ class GridExplorerEnv(EnvBase):
         uint8 = torch.uint8
         self.observation_spec = Composite(
             {
-                BELIEF_KEY: Bounded(0, 2, (num, height, width), dtype=uint8, device=self.device),
-                LOCAL_MAP_KEY: Bounded(0, 2, (num, 1, crop, crop), dtype=uint8, device=self.device),
+                # three categories (unknown / free / occupied), not a box: a box keeps low and
+                # high tensors of the whole shape, and each spec clone TorchRL makes copies and
+                # compares them (minutes for a [1000, 320, 320] belief)
+                BELIEF_KEY: Categorical(3, (num, height, width), dtype=uint8, device=self.device),
+                LOCAL_MAP_KEY: Categorical(
+                    3, (num, 1, crop, crop), dtype=uint8, device=self.device
+                ),
                 POSE_KEY: Unbounded((num, 3), dtype=torch.float32, device=self.device),
                 COVERAGE_KEY: Bounded(0.0, 1.0, (num, 1), dtype=torch.float32, device=self.device),
                 COLLIDED_KEY: Categorical(2, (num, 1), dtype=torch.bool, device=self.device),
