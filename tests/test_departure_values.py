@@ -4,6 +4,7 @@ the states a robot sees, a regression onto them, and what its departures are wor
 import json
 import math
 
+import pytest
 import torch
 from test_demonstrations import setting  # noqa: F401  (the fixture)
 
@@ -115,3 +116,11 @@ def test_the_command_line_cross_validates_over_houses(setting, tmp_path):  # noq
     assert [fold["fitted"]["houses"] for fold in figures["folds"]] == [1, 1]
     assert sum(fold["fitted"]["states"] for fold in figures["folds"]) == len(maps) * TRIALS
     assert [row["step"] for row in figures["gain_by_step"]] == list(range(TRIALS))
+
+
+def test_labels_without_trial_values_are_refused_before_the_replay(setting, tmp_path):  # noqa: F811
+    _, _, labels, _ = setting
+    path = tmp_path / "actions.pt"
+    torch.save(labels, path)  # what the lookahead wrote before it saved trial_auc
+    with pytest.raises(ValueError, match="the labels hold no trial_auc"):
+        main([str(path), "--config-name", "train", "env.num_maps=2"])

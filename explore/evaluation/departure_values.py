@@ -42,6 +42,18 @@ from explore.policies import load_policy
 THRESHOLDS = (0.0, 0.25, 0.5, 1.0, 2.0)
 
 
+def trial_values(labels: dict) -> torch.Tensor:
+    """The lookahead's ``trial_auc`` ``[maps, trial steps, actions]`` of ``labels``.
+
+    Raises:
+        ValueError: the labels hold none (written by the lookahead before it saved them).
+    """
+    values = labels.get("trial_auc")
+    if values is None:
+        raise ValueError("the labels hold no trial_auc: rerun the lookahead with --actions")
+    return values
+
+
 def trial_states(transitions: TensorDictBase, labels: dict) -> TensorDictBase:
     """The recorded ``transitions`` (:func:`~explore.agents.demonstrations.record_demonstrations`
     of ``labels``) at the lookahead's trial steps, each with ``advantage`` ``[N, A]``:
@@ -52,9 +64,7 @@ def trial_states(transitions: TensorDictBase, labels: dict) -> TensorDictBase:
         ValueError: the labels hold no ``trial_auc`` (written by the lookahead before it saved
             them).
     """
-    values = labels.get("trial_auc")
-    if values is None:
-        raise ValueError("the labels hold no trial_auc: rerun the lookahead with --actions")
+    values = trial_values(labels)
     row = transitions.get(MAP_INDEX_KEY).reshape(-1)
     step = transitions.get("step_count").reshape(-1)
     kept = step < values.shape[1]
@@ -224,7 +234,7 @@ def main(argv: list[str] | None = None) -> dict:
     for path in files:
         labels = read_lookahead_actions(path)
         one = OmegaConf.merge(cfg, {"demos": {"lookahead_actions": [str(path)]}})
-        trials = labels["trial_auc"].shape[1] if "trial_auc" in labels else None
+        trials = trial_values(labels).shape[1]  # before the replay: fail early
         transitions = training_demonstrations(one, seed=cfg.seed, steps=trials)
         states = trial_states(transitions, labels)
         parts.append(states)
