@@ -17,7 +17,8 @@ starting from a policy's weights, on the houses of all folds but one. On the hou
 fold left out it departs wherever a predicted gap exceeds a threshold ``tau`` and sums the true
 advantages of those departures: the AUC per house that such a policy gains at those states (to
 first order: each departure is valued as if it were the episode's only one). The lookahead's
-own gain, the sum of the positive advantages, is the figure to hold it against.
+own gain, the sum of the positive advantages, is the figure to hold it against. Before fitting,
+it prints where in the episode that gain lies (:func:`gain_by_step`); ``--out`` writes both.
 """
 
 import argparse
