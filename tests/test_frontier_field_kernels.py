@@ -47,11 +47,15 @@ def assert_same_field(reference: FrontierFieldTransform, fast: FrontierFieldTran
 
 
 @pytest.mark.parametrize(
-    "update_radius_cells, progress_coef", [(RADIUS, 1.0), (RADIUS, 0.0), (None, 0.5)]
+    "update_radius_cells, progress_coef, split",
+    [(RADIUS, 1.0, False), (RADIUS, 0.0, False), (None, 0.5, False), (RADIUS, 1.0, True)],
 )
 def test_numba_field_equals_torch_along_episodes_with_partial_resets(
-    update_radius_cells, progress_coef
+    request, update_radius_cells, progress_coef, split
 ):
+    """Also with the robots split among threads (``split``: ``over_rows``)."""
+    if split:
+        request.getfixturevalue("rows_in_threads")
     num = 4
     envs = twin_envs(num, update_radius_cells, progress_coef)
     tds = [env.reset() for env in envs]

@@ -130,6 +130,14 @@ def test_fused_kernel_matches_torch_on_procedural_maps(params: SimParams, batch:
     assert counts["collided"] > 0 and counts["done"] > 0
 
 
+def test_fused_kernel_split_among_threads_matches_torch(rows_in_threads) -> None:
+    """Robots split among threads (``over_rows``) step exactly as the torch reference."""
+    params = dataclasses.replace(PRESET, coverage_threshold=0.1)
+    maps = procedural_mapset(4, seed=3, cells_per_m=params.cells_per_m)
+    counts = run_and_compare(twins(maps, 7, params, seed=2), 60, seed=5, reset_every=9)
+    assert counts["collided"] > 0 and counts["done"] > 0
+
+
 @pytest.mark.parametrize("params", [PRESET, OTHER_PARAMS[0]], ids=ids)
 def test_fused_kernel_matches_torch_on_houseexpo_like_maps(params: SimParams) -> None:
     counts = run_and_compare(twins(house_maps(params), 6, params), 60, seed=5, reset_every=13)
@@ -221,8 +229,9 @@ def _step_in_child(env: GridExplorerEnv, td: TensorDictBase) -> None:
     env.step(td.set("action", torch.zeros(env.batch_size, dtype=torch.int64)))
 
 
-def test_a_forked_process_can_step_an_env_its_parent_stepped() -> None:
-    """The kernel starts no thread pool (an OpenMP one would hang forked workers)."""
+def test_a_forked_process_can_step_an_env_its_parent_stepped(rows_in_threads) -> None:
+    """The kernel starts no OpenMP pool (it would hang forked workers), and the threads that
+    ``over_rows`` splits robots among are made anew in the child."""
     env = GridExplorerEnv(procedural_mapset(2, seed=0), batch_size=4, seed=0)
     td = env.step(env.reset().set("action", torch.zeros(4, dtype=torch.int64)))["next"]
     child = multiprocessing.get_context("fork").Process(target=_step_in_child, args=(env, td))

@@ -7,6 +7,8 @@ Rollouts run two composed envs with the same maps, seed and actions, one with
 they return and the transforms' state.
 """
 
+import threading
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -17,9 +19,10 @@ from explore.contract import FREE, OCCUPIED, UNKNOWN
 from explore.envs import GridExplorerEnv
 from explore.maps import MapSet
 from explore.maps.procedural import generate_floor_plan, procedural_mapset
+from explore.sim import kernels
 from explore.sim.clusters import FrontierTracker, full_block_stats
 from explore.sim.frontier import frontier_mask, update_radius_for
-from explore.sim.kernels import numba_serves
+from explore.sim.kernels import numba_serves, over_rows
 from explore.sim.params import SimParams
 from explore.sim.word_window import (
     WordWindowCache,
@@ -96,18 +99,22 @@ def state(env: TransformedEnv) -> dict:
 
 
 @pytest.mark.parametrize(
-    "maps, size, encoding, connectivity",
+    "maps, size, encoding, connectivity, split",
     [
-        ("square", 64, "single", 4),
-        ("square", 64, "layers", 8),
-        ("square", 24, "single", 8),
-        ("rectangular", 64, "single", 4),
-        ("rectangular", 40, "layers", 4),
+        ("square", 64, "single", 4, None),
+        ("square", 64, "layers", 8, None),
+        ("square", 24, "single", 8, None),
+        ("rectangular", 64, "single", 4, None),
+        ("rectangular", 40, "layers", 4, None),
+        ("square", 64, "single", 8, "split among threads"),
     ],
 )
 def test_numba_kernels_match_torch_over_rollouts_with_partial_resets(
-    monkeypatch, maps, size, encoding, connectivity
+    monkeypatch, request, maps, size, encoding, connectivity, split
 ):
+    """Also with the robots split among threads (``over_rows``; the last case)."""
+    if split:
+        request.getfixturevalue("rows_in_threads")
     reference_env = make_env("torch", maps, size, encoding, connectivity)
     reference = rollout(reference_env)
     calls = []
@@ -240,3 +247,22 @@ def test_kernel_choice_is_checked():
     assert numba_serves("auto", torch.device("cpu")) and not numba_serves(
         "torch", torch.device("cpu")
     )
+
+
+def test_over_rows_splits_a_batch_into_ordered_parts_on_several_threads(rows_in_threads):
+    parts = over_rows(10, lambda rows: (rows.start, rows.stop, threading.current_thread()))
+    assert [(lo, hi) for lo, hi, _ in parts] == [(0, 3), (3, 6), (6, 10)]
+    assert parts[0][2] is threading.current_thread()
+    assert all(thread is not threading.current_thread() for *_, thread in parts[1:])
+
+
+def test_over_rows_keeps_a_small_batch_on_the_calling_thread():
+    torch.set_num_threads(2)
+    try:
+        few = 2 * kernels.MIN_ROWS_PER_THREAD - 1
+        assert over_rows(few, lambda rows: (rows, threading.current_thread())) == [
+            (slice(0, few), threading.current_thread())
+        ]
+        assert len(over_rows(few + 1, lambda rows: rows)) == 2
+    finally:
+        torch.set_num_threads(1)

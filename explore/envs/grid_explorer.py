@@ -35,7 +35,7 @@ from explore.sim.belief import scan
 from explore.sim.egocentric import crop_offsets, egocentric_crop
 from explore.sim.geometry import disc_offsets
 from explore.sim.grid import cell_of, flat_offsets, locate_windows
-from explore.sim.kernels import numba_serves
+from explore.sim.kernels import numba_serves, over_rows
 from explore.sim.motion import forward_known_blocked, move
 from explore.sim.params import SimParams
 from explore.sim.raycast import laser_tables, visible_cells
@@ -414,7 +414,7 @@ class GridExplorerEnv(EnvBase):
                 self.margin,
             )
             self._start_episodes(torch.from_numpy(rows), map_index, start_seed)
-        fused.fused_step(
+        state = (
             self._world.numpy(),
             self._belief.numpy(),
             observed,
@@ -424,10 +424,12 @@ class GridExplorerEnv(EnvBase):
             self._component_free.numpy(),
             self._box,
             self._all_rows if action is None else action,  # read only when stepping
-            rows,
-            action is not None,
-            self._tables,
-            out,
+        )
+        over_rows(
+            rows.shape[0],
+            lambda part: fused.fused_step(
+                *state, rows[part], action is not None, self._tables, out
+            ),
         )
         self._views.commit(cleared_rows, cleared, out.new_cells, out.new_count, rows)
         self._last = out

@@ -26,7 +26,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from explore.sim.frontier import check_connectivity, frontier_mask, window_frontier
-from explore.sim.kernels import check_kernel, numba_serves
+from explore.sim.kernels import check_kernel, numba_serves, over_rows
 from explore.sim.word_window import (
     WordWindowCache,
     transform_kernels,
@@ -325,15 +325,20 @@ class FrontierTracker(nn.Module):
         )
         span = min(max(rows_b, cols_b), 2 * radius // 8 + 2)
         if numba_serves(self.kernel, belief.device):
-            transform_kernels.refresh_block_stats(
-                window.codes.numpy().view(np.uint64),
-                window.row0.numpy(),
-                window.col0.numpy(),
-                cell.numpy(),
-                radius,
-                belief.shape[1],
-                span,
-                self.stats.numpy(),
+            codes, row0 = window.codes.numpy().view(np.uint64), window.row0.numpy()
+            col0, cells, stats = window.col0.numpy(), cell.numpy(), self.stats.numpy()
+            over_rows(
+                num,
+                lambda rows: transform_kernels.refresh_block_stats(
+                    codes[rows],
+                    row0[rows],
+                    col0[rows],
+                    cells[rows],
+                    radius,
+                    belief.shape[1],
+                    span,
+                    stats[rows],
+                ),
             )
             return
         limit = torch.tensor([rows_b - 1, cols_b - 1], device=belief.device)
@@ -356,12 +361,14 @@ class FrontierTracker(nn.Module):
         num = self.stats.shape[0]
         goal = torch.empty(num, 2, dtype=torch.float32)
         found = torch.empty(num, dtype=torch.bool)
-        transform_kernels.closest_cluster_centres(
-            self.stats.contiguous().numpy(),
-            position.to(torch.float32).contiguous().numpy(),
-            min_size,
-            goal.numpy(),
-            found.numpy(),
+        stats = self.stats.contiguous().numpy()
+        at = position.to(torch.float32).contiguous().numpy()
+        goal_np, found_np = goal.numpy(), found.numpy()
+        over_rows(
+            num,
+            lambda rows: transform_kernels.closest_cluster_centres(
+                stats[rows], at[rows], min_size, goal_np[rows], found_np[rows]
+            ),
         )
         return goal, found
 

@@ -36,7 +36,7 @@ from explore.sim.frontier_field import (
     sweeps_after_robot,
 )
 from explore.sim.geometry import disc_offsets
-from explore.sim.kernels import check_kernel, numba_serves
+from explore.sim.kernels import check_kernel, numba_serves, over_rows
 from explore.sim.params import SimParams
 
 try:  # the CPU kernels are optional: without numba every state is updated by torch
@@ -152,18 +152,24 @@ class FrontierField:
                 self._refresh(belief, frontier, traversable, rows, first.numpy(), span)
                 seen = belief.clone()
             else:
-                field_kernels.refresh_changed_blocks(
-                    belief.contiguous().numpy(),
-                    seen.numpy(),
-                    self._pose_blocks(pose, frontier.shape)[0],
-                    self.update_radius_cells,
-                    first.numpy(),
-                    span,
-                    frontier.numpy(),
-                    traversable.numpy(),
-                    self.block,
-                    self.min_frontier_cells,
-                    self._half_width,
+                grids, old = belief.contiguous().numpy(), seen.numpy()
+                cell, first_np = self._pose_blocks(pose, frontier.shape)[0], first.numpy()
+                front, free = frontier.numpy(), traversable.numpy()
+                over_rows(
+                    len(grids),
+                    lambda rows: field_kernels.refresh_changed_blocks(
+                        grids[rows],
+                        old[rows],
+                        cell[rows],
+                        self.update_radius_cells,
+                        first_np[rows],
+                        span,
+                        front[rows],
+                        free[rows],
+                        self.block,
+                        self.min_frontier_cells,
+                        self._half_width,
+                    ),
                 )
         else:
             refresh_field_blocks(
@@ -197,18 +203,24 @@ class FrontierField:
         side = self.params.crop_cells
         image = torch.empty((num, 1, side, side), dtype=torch.uint8)
         cell, robot_block = self._pose_blocks(pose, state.frontier.shape)
-        field_kernels.image_rows(
-            state.distance.view(num, -1).numpy(),
-            state.frontier.view(num, -1).numpy(),
-            robot_block,
-            cell,
-            heading_index(pose, self.params).numpy(),
-            self._crop,
-            (int(map_shape[0]), int(map_shape[1])),
-            blocks_w,
-            self.block,
-            path_moves(self.params, self.block),
-            image.view(num, -1).numpy(),
+        distance, front = state.distance.view(num, -1).numpy(), state.frontier.view(num, -1).numpy()
+        heading, pixels = heading_index(pose, self.params).numpy(), image.view(num, -1).numpy()
+        shape, moves = (int(map_shape[0]), int(map_shape[1])), path_moves(self.params, self.block)
+        over_rows(
+            num,
+            lambda rows: field_kernels.image_rows(
+                distance[rows],
+                front[rows],
+                robot_block[rows],
+                cell[rows],
+                heading[rows],
+                self._crop,
+                shape,
+                blocks_w,
+                self.block,
+                moves,
+                pixels[rows],
+            ),
         )
         return image
 
@@ -251,16 +263,20 @@ class FrontierField:
         span: int,
     ) -> None:
         """:func:`~explore.sim.field_kernels.refresh_blocks` on the tensors' memory."""
-        field_kernels.refresh_blocks(
-            belief.contiguous().numpy(),
-            rows,
-            first,
-            span,
-            frontier.numpy(),
-            traversable.numpy(),
-            self.block,
-            self.min_frontier_cells,
-            self._half_width,
+        grids, front, free = belief.contiguous().numpy(), frontier.numpy(), traversable.numpy()
+        over_rows(
+            len(rows),
+            lambda part: field_kernels.refresh_blocks(
+                grids,
+                rows[part],
+                first[part],
+                span,
+                front,
+                free,
+                self.block,
+                self.min_frontier_cells,
+                self._half_width,
+            ),
         )
 
     # --------------------------------------------------------------- distances
@@ -280,13 +296,21 @@ class FrontierField:
             fits = state is not None and state.distance.shape == frontier.shape
             distance = state.distance if fits else torch.empty(frontier.shape, dtype=torch.float32)
             num = len(frontier)
-            field_kernels.wavefront_rows(
-                frontier.view(num, -1).numpy(),
-                traversable.view(num, -1).numpy(),
+            front, free = frontier.view(num, -1).numpy(), traversable.view(num, -1).numpy()
+            dist, robot_block = (
                 distance.view(num, -1).numpy(),
                 self._pose_blocks(pose, frontier.shape)[1],
-                frontier.shape[2],
-                self._extra,
+            )
+            over_rows(
+                num,
+                lambda rows: field_kernels.wavefront_rows(
+                    front[rows],
+                    free[rows],
+                    dist[rows],
+                    robot_block[rows],
+                    frontier.shape[2],
+                    self._extra,
+                ),
             )
         robot_distance = self._distance_at(distance, pose)
         return FieldState(frontier, traversable, distance, robot_distance, seen)

@@ -5,7 +5,18 @@ The env step (:mod:`explore.sim.fused_step`), the transforms' per-step work
 and the replay memory's rebuild each have batched torch code -- the reference, and the path on
 every device -- and numba kernels for the CPU that give the same results. They all take
 ``kernel=`` from :data:`KERNELS` and decide with :func:`numba_serves`.
+
+The numba kernels work one robot at a time and release the GIL, so :func:`over_rows` splits a
+batch's robots among as many threads as torch may use (``torch.get_num_threads()``, the
+``threads=`` setting of every entry point): each thread runs the same kernel on its own robots,
+so the results are the same whatever the split.
 """
+
+import os
+import threading
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from typing import TypeVar
 
 import torch
 
@@ -42,3 +53,43 @@ def numba_serves(kernel: str, device: torch.device) -> bool:
             raise ValueError(f"kernel='numba' runs on CPU only, not on {device}")
         return False
     return HAVE_NUMBA
+
+
+#: the fewest robots a thread of :func:`over_rows` takes: below it the hand-off costs more than
+#: the thread saves (a kernel call is a few microseconds a robot)
+MIN_ROWS_PER_THREAD = 32
+
+_T = TypeVar("_T")
+_pool: tuple[int, ThreadPoolExecutor] | None = None  # (pid that made it, the pool)
+_pool_lock = threading.Lock()
+
+
+def _threads_pool(workers: int) -> ThreadPoolExecutor:
+    """A pool of ``workers`` threads, made anew in a forked child (whose copy of the parent's
+    pool has no threads) or when ``workers`` changed."""
+    global _pool
+    with _pool_lock:
+        if _pool is None or _pool[0] != os.getpid() or _pool[1]._max_workers != workers:
+            _pool = (os.getpid(), ThreadPoolExecutor(workers, thread_name_prefix="explore-rows"))
+        return _pool[1]
+
+
+def over_rows(num: int, run: Callable[[slice], _T], threads: int | None = None) -> list[_T]:
+    """``run(rows)`` over contiguous slices ``rows`` that cover ``range(num)``, one per thread,
+    in order; returns their results in that order.
+
+    ``run`` must touch only its own rows' data (a GIL-free numba kernel on the slices of its
+    arrays), so the threads run side by side and the result is the same whatever the split.
+    ``threads`` defaults to ``torch.get_num_threads()``; each thread takes at least
+    :data:`MIN_ROWS_PER_THREAD` robots, so small batches run in one call on this thread."""
+    threads = torch.get_num_threads() if threads is None else threads
+    parts = max(1, min(threads, num // MIN_ROWS_PER_THREAD))
+    if parts == 1:
+        return [run(slice(0, num))]
+    bounds = [num * k // parts for k in range(parts + 1)]
+    pool = _threads_pool(parts - 1)
+    others = [
+        pool.submit(run, slice(lo, hi)) for lo, hi in zip(bounds[1:-1], bounds[2:], strict=True)
+    ]
+    first = run(slice(bounds[0], bounds[1]))
+    return [first, *(f.result() for f in others)]

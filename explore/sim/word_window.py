@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from explore.contract import FREE, OCCUPIED, UNKNOWN
-from explore.sim.kernels import numba_serves
+from explore.sim.kernels import numba_serves, over_rows
 
 try:  # the compiled kernels are optional: without numba everything runs the torch code
     from explore.sim import transform_kernels
@@ -112,14 +112,19 @@ def _numba_word_window(
     codes = torch.empty(num, *_window_shape(reach), dtype=torch.int64)
     row0 = torch.empty(num, dtype=torch.int64)
     col0 = torch.empty(num, dtype=torch.int64)
-    transform_kernels.word_window_codes(
-        belief.view(torch.int64).numpy().view(np.uint64),
-        cell.numpy(),
-        reach,
-        connectivity,
-        row0.numpy(),
-        col0.numpy(),
-        codes.numpy().view(np.uint64),
+    words, cells = belief.view(torch.int64).numpy().view(np.uint64), cell.numpy()
+    row0_np, col0_np, codes_np = row0.numpy(), col0.numpy(), codes.numpy().view(np.uint64)
+    over_rows(
+        num,
+        lambda rows: transform_kernels.word_window_codes(
+            words[rows],
+            cells[rows],
+            reach,
+            connectivity,
+            row0_np[rows],
+            col0_np[rows],
+            codes_np[rows],
+        ),
     )
     return WordWindow(codes, row0, col0, reach)
 

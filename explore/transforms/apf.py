@@ -45,7 +45,7 @@ from torchrl.data import Bounded, Composite
 from explore.contract import APF_REWARD_KEY, BELIEF_KEY, OCCUPIED, POSE_KEY
 from explore.sim.clusters import FrontierTracker
 from explore.sim.frontier import gather_cells
-from explore.sim.kernels import check_kernel, numba_serves
+from explore.sim.kernels import check_kernel, numba_serves, over_rows
 from explore.sim.motion import candidate_poses
 from explore.sim.params import SimParams
 from explore.sim.word_window import WordWindowCache, transform_kernels
@@ -71,11 +71,16 @@ def nearest_obstacle_dist2(
     """
     if numba_serves(kernel, belief.device):
         out = torch.empty(points.shape[:2], dtype=torch.float32)
-        transform_kernels.nearest_obstacle_dist2(
+        grids, at, dist2 = (
             belief.numpy(),
             points.to(torch.float32).contiguous().numpy(),
-            radius_cells,
             out.numpy(),
+        )
+        over_rows(
+            grids.shape[0],
+            lambda rows: transform_kernels.nearest_obstacle_dist2(
+                grids[rows], at[rows], radius_cells, dist2[rows]
+            ),
         )
         return out
     num, count = points.shape[:2]

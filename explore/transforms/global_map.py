@@ -44,7 +44,7 @@ from torchrl.data import Bounded, Composite
 
 from explore.contract import BELIEF_KEY, FREE, GLOBAL_MAP_KEY, OCCUPIED, POSE_KEY
 from explore.sim.frontier import OUTSIDE, check_connectivity, window_frontier
-from explore.sim.kernels import check_kernel, numba_serves
+from explore.sim.kernels import check_kernel, numba_serves, over_rows
 from explore.sim.word_window import (
     CODE_FREE,
     CODE_FRONTIER,
@@ -237,18 +237,27 @@ class GlobalMapTransform(BeliefImageTransform):
         )
         span = min(self.size, 2 * radius // scale + 2)
         if numba_serves(self.kernel, belief.device):
-            return transform_kernels.refresh_global_map(
-                window.codes.view(torch.uint8).numpy(),
-                window.row0.numpy(),
-                window.col0.numpy(),
-                cell.numpy(),
-                (height, width),
-                (off_row, off_col),
-                scale,
-                radius,
-                span,
-                self.encoding == "single",
-                self._pooled.numpy(),
+            codes, row0 = window.codes.view(torch.uint8).numpy(), window.row0.numpy()
+            col0, cells, pooled = window.col0.numpy(), cell.numpy(), self._pooled.numpy()
+            single = self.encoding == "single"
+            # a part that returns False leaves its rows alone; _refresh then redoes them all
+            return all(
+                over_rows(
+                    cells.shape[0],
+                    lambda rows: transform_kernels.refresh_global_map(
+                        codes[rows],
+                        row0[rows],
+                        col0[rows],
+                        cells[rows],
+                        (height, width),
+                        (off_row, off_col),
+                        scale,
+                        radius,
+                        span,
+                        single,
+                        pooled[rows],
+                    ),
+                )
             )
         return self._pool_words(window, cell, (height, width), span)
 
