@@ -62,9 +62,13 @@ def actions_of(planner_cls, drives: bool) -> np.ndarray:
     return np.stack(out, 1)
 
 
+@pytest.mark.parametrize("split", [False, True], ids=["one thread", "rows split among threads"])
 @pytest.mark.parametrize("drives", [True, False], ids=["drives", "hint"])
 @pytest.mark.parametrize("name", list(PLANNERS))
-def test_planner_actions_match_the_recorded_reference(name, drives):
+def test_planner_actions_match_the_recorded_reference(request, name, drives, split):
+    """Also with the rows split among threads (``over_rows``, each with its own scratch)."""
+    if split:
+        request.getfixturevalue("rows_in_threads")
     recorded = np.load(RECORDED)[f"{name}_{'drives' if drives else 'hint'}"]
     np.testing.assert_array_equal(actions_of(PLANNERS[name], drives), recorded)
 

@@ -251,9 +251,12 @@ def test_kernel_choice_is_checked():
 
 def test_over_rows_splits_a_batch_into_ordered_parts_on_several_threads(rows_in_threads):
     parts = over_rows(10, lambda rows: (rows.start, rows.stop, threading.current_thread()))
-    assert [(lo, hi) for lo, hi, _ in parts] == [(0, 3), (3, 6), (6, 10)]
-    assert parts[0][2] is threading.current_thread()
-    assert all(thread is not threading.current_thread() for *_, thread in parts[1:])
+    assert [(lo, hi) for lo, hi, _ in parts] == [(k, k + 1) for k in range(10)]  # 3 x 4 > 10
+    parts = over_rows(30, lambda rows: (rows.start, rows.stop, threading.current_thread()))
+    assert [lo for lo, *_ in parts] == [0, 2, 5, 7, 10, 12, 15, 17, 20, 22, 25, 27]
+    assert [hi for _, hi, _ in parts] == [lo for lo, *_ in parts[1:]] + [30]
+    names = {thread.name for *_, thread in parts} - {threading.current_thread().name}
+    assert all(name.startswith("explore-rows") for name in names)
 
 
 def test_over_rows_keeps_a_small_batch_on_the_calling_thread():
@@ -263,6 +266,6 @@ def test_over_rows_keeps_a_small_batch_on_the_calling_thread():
         assert over_rows(few, lambda rows: (rows, threading.current_thread())) == [
             (slice(0, few), threading.current_thread())
         ]
-        assert len(over_rows(few + 1, lambda rows: rows)) == 2
+        assert len(over_rows(few + 1, lambda rows: rows)) == 2 * kernels.SLICES_PER_THREAD
     finally:
         torch.set_num_threads(1)

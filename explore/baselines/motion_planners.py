@@ -47,6 +47,7 @@ has a way back; a row whose plans all fail turns in place (no goal) instead of w
 """
 
 import math
+import threading
 
 import numba
 import numpy as np
@@ -64,6 +65,7 @@ from explore.contract import (
     TURN_LEFT,
     UNKNOWN,
 )
+from explore.sim.kernels import over_rows
 from explore.sim.motion_search import (
     FAR,
     SIDE,
@@ -93,6 +95,59 @@ _MAX_PLAN = 1024
 _MEMO_SOURCES = 4096  # target cells a row's memo holds at most
 _MEMO_CELLS = 16384  # geodesic field cells a row's memo holds at most
 _MEMO_CASTS = 64  # laser casts (cast_view) a row's memo holds at most
+
+
+#: the per-row state that ``_step_rows`` reads and writes after ``reset`` and ``collided``, in
+#: its argument order
+_ROW_STATE = (
+    "seen",
+    "fits",
+    "frontier",
+    "box",
+    "blacklist",
+    "plan",
+    "plan_position",
+    "plan_heading",
+    "plan_len",
+    "plan_pos",
+    "target_u",
+    "timer",
+    "no_goal",
+    "known_at_forgive",
+)
+#: its search scratch, one set per thread (shared by the rows a thread steps)
+_SCRATCH = (
+    "scratch_g",
+    "scratch_stamp",
+    "scratch_parent",
+    "scratch_pos",
+    "cast_stamp",
+    "cast_mask",
+    "cast_u",
+    "cast_count",
+    "search_heap",
+    "label_seen",
+    "label_buffer",
+    "target",
+    "field_dist",
+    "field_buckets",
+    "field_touched",
+    "field_meta",
+)
+#: and its per-row memo of the last search
+_MEMO_STATE = (
+    "memo_valid",
+    "memo_sources",
+    "memo_count",
+    "memo_cells",
+    "memo_dist",
+    "memo_meta",
+    "memo_casts",
+    "memo_cast_cell",
+    "memo_cast_mask",
+    "memo_cast_u",
+    "memo_cast_count",
+)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -551,7 +606,9 @@ class MotionFrontierPlanner(TensorDictModuleBase):
             dtype=np.int64,
         )
         self._state: dict[str, np.ndarray] | None = None
-        self._stamp = 0
+        # each stepping thread's search scratch (over_rows), by thread id: the arrays of
+        # _SCRATCH and the next search stamp
+        self._scratch: dict[int, tuple[dict[str, np.ndarray], list[int]]] = {}
 
     def _objective_config(self) -> tuple[float, float, float]:
         """``(lambda_, potential_scale, gain_scale)`` of the objective."""
@@ -599,35 +656,47 @@ class MotionFrontierPlanner(TensorDictModuleBase):
             "timer": np.zeros(num, dtype=np.int64),
             "no_goal": np.zeros(num, dtype=bool),
             "known_at_forgive": np.full(num, -1, dtype=np.int64),
-            "scratch_g": np.zeros(states, dtype=np.int32),
-            "scratch_stamp": np.zeros(states, dtype=np.int32),
-            "scratch_parent": np.zeros(states, dtype=np.int32),
-            "scratch_pos": np.zeros((states, 2), dtype=np.float32),
-            "cast_stamp": np.zeros(cells, dtype=np.int32),
-            "cast_mask": np.zeros(cells, dtype=np.int64),
-            "cast_u": np.zeros((cells, self.tables.num_headings), dtype=np.int64),
-            "cast_count": np.zeros((cells, self.tables.num_headings), dtype=np.int64),
-            "search_heap": np.empty(3 * int(self._int_config[3]) + 8, dtype=np.int64),
-            "label_seen": np.zeros(cells, dtype=np.int32),
-            "label_buffer": np.empty(cells, dtype=np.int64),
-            "target": np.zeros((height, width), dtype=bool),
         }
-        fields = ("field_dist", "field_buckets", "field_touched", "field_meta")
-        self._state.update(zip(fields, field_scratch(cells), strict=True))
         self._state.update(
             memo_valid=np.zeros(num, dtype=bool),
             memo_sources=np.zeros((num, _MEMO_SOURCES), dtype=np.int64),
             memo_count=np.zeros(num, dtype=np.int64),
             memo_cells=np.zeros((num, _MEMO_CELLS), dtype=np.int32),
             memo_dist=np.zeros((num, _MEMO_CELLS), dtype=np.int32),
-            memo_meta=np.zeros((num, self._state["field_meta"].shape[0]), dtype=np.int64),
+            memo_meta=np.zeros((num, field_scratch(1)[3].shape[0]), dtype=np.int64),
             memo_casts=np.zeros(num, dtype=np.int64),
             memo_cast_cell=np.zeros((num, _MEMO_CASTS), dtype=np.int64),
             memo_cast_mask=np.zeros((num, _MEMO_CASTS), dtype=np.int64),
             memo_cast_u=np.zeros((num, _MEMO_CASTS, self.tables.num_headings), dtype=np.int64),
             memo_cast_count=np.zeros((num, _MEMO_CASTS, self.tables.num_headings), dtype=np.int64),
         )
-        self._stamp = 0
+        self._scratch = {}
+
+    def _thread_scratch(self, height: int, width: int) -> tuple[dict[str, np.ndarray], list[int]]:
+        """The calling thread's search scratch for ``height x width`` maps, made on its first
+        call since the state was made, and its next search stamp (a one-element list)."""
+        ident = threading.get_ident()
+        if ident not in self._scratch:
+            cells = height * width
+            states = cells * self.tables.num_headings
+            scratch = {
+                "scratch_g": np.zeros(states, dtype=np.int32),
+                "scratch_stamp": np.zeros(states, dtype=np.int32),
+                "scratch_parent": np.zeros(states, dtype=np.int32),
+                "scratch_pos": np.zeros((states, 2), dtype=np.float32),
+                "cast_stamp": np.zeros(cells, dtype=np.int32),
+                "cast_mask": np.zeros(cells, dtype=np.int64),
+                "cast_u": np.zeros((cells, self.tables.num_headings), dtype=np.int64),
+                "cast_count": np.zeros((cells, self.tables.num_headings), dtype=np.int64),
+                "search_heap": np.empty(3 * int(self._int_config[3]) + 8, dtype=np.int64),
+                "label_seen": np.zeros(cells, dtype=np.int32),
+                "label_buffer": np.empty(cells, dtype=np.int64),
+                "target": np.zeros((height, width), dtype=bool),
+            }
+            fields = ("field_dist", "field_buckets", "field_touched", "field_meta")
+            scratch.update(zip(fields, field_scratch(cells), strict=True))
+            self._scratch[ident] = (scratch, [0])
+        return self._scratch[ident]
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         belief_t = tensordict.get(BELIEF_KEY)
@@ -649,26 +718,9 @@ class MotionFrontierPlanner(TensorDictModuleBase):
             collided = np.zeros(num, dtype=bool)
         action = np.empty(num, dtype=np.int64)
         tables = self.tables
-        self._stamp = _step_rows(
-            belief,
-            pos,
-            heading,
-            state["reset"],
-            collided,
-            state["seen"],
-            state["fits"],
-            state["frontier"],
-            state["box"],
-            state["blacklist"],
-            state["plan"],
-            state["plan_position"],
-            state["plan_heading"],
-            state["plan_len"],
-            state["plan_pos"],
-            state["target_u"],
-            state["timer"],
-            state["no_goal"],
-            state["known_at_forgive"],
+        per_row = (belief, pos, heading, state["reset"], collided)
+        per_row += tuple(state[key] for key in _ROW_STATE)
+        settings = (
             self.objective,
             self._config,
             self._int_config,
@@ -683,36 +735,22 @@ class MotionFrontierPlanner(TensorDictModuleBase):
             tables.node_rank,
             tables.node_reach2,
             tables.view_mask,
-            state["scratch_g"],
-            state["scratch_stamp"],
-            state["scratch_parent"],
-            state["scratch_pos"],
-            state["cast_stamp"],
-            state["cast_mask"],
-            state["cast_u"],
-            state["cast_count"],
-            state["search_heap"],
-            state["label_seen"],
-            state["label_buffer"],
-            state["target"],
-            state["field_dist"],
-            state["field_buckets"],
-            state["field_touched"],
-            state["field_meta"],
-            state["memo_valid"],
-            state["memo_sources"],
-            state["memo_count"],
-            state["memo_cells"],
-            state["memo_dist"],
-            state["memo_meta"],
-            state["memo_casts"],
-            state["memo_cast_cell"],
-            state["memo_cast_mask"],
-            state["memo_cast_u"],
-            state["memo_cast_count"],
-            self._stamp,
-            action,
         )
+        memo = tuple(state[key] for key in _MEMO_STATE)
+
+        def step(rows: slice) -> None:
+            """``_step_rows`` of ``rows`` on this thread's scratch."""
+            scratch, stamp = self._thread_scratch(height, width)
+            stamp[0] = _step_rows(
+                *(x[rows] for x in per_row),
+                *settings,
+                *(scratch[key] for key in _SCRATCH),
+                *(x[rows] for x in memo),
+                stamp[0],
+                action[rows],
+            )
+
+        over_rows(num, step)
         state["reset"][:] = False
         tensordict.set("action", torch.from_numpy(action).to(device))
         return tensordict

@@ -12,6 +12,7 @@ batch's robots among as many threads as torch may use (``torch.get_num_threads()
 so the results are the same whatever the split.
 """
 
+import itertools
 import os
 import threading
 from collections.abc import Callable
@@ -59,6 +60,9 @@ def numba_serves(kernel: str, device: torch.device) -> bool:
 #: the thread saves (a kernel call is a few microseconds a robot)
 MIN_ROWS_PER_THREAD = 32
 
+#: slices of the rows per thread that :func:`over_rows` hands out one at a time
+SLICES_PER_THREAD = 4
+
 _T = TypeVar("_T")
 _pool: tuple[int, ThreadPoolExecutor] | None = None  # (pid that made it, the pool)
 _pool_lock = threading.Lock()
@@ -70,26 +74,39 @@ def _threads_pool(workers: int) -> ThreadPoolExecutor:
     global _pool
     with _pool_lock:
         if _pool is None or _pool[0] != os.getpid() or _pool[1]._max_workers != workers:
+            if _pool is not None and _pool[0] == os.getpid():
+                _pool[1].shutdown(wait=False)
             _pool = (os.getpid(), ThreadPoolExecutor(workers, thread_name_prefix="explore-rows"))
         return _pool[1]
 
 
 def over_rows(num: int, run: Callable[[slice], _T], threads: int | None = None) -> list[_T]:
-    """``run(rows)`` over contiguous slices ``rows`` that cover ``range(num)``, one per thread,
-    in order; returns their results in that order.
+    """``run(rows)`` over contiguous slices ``rows`` that cover ``range(num)`` in order;
+    returns their results in that order.
 
     ``run`` must touch only its own rows' data (a GIL-free numba kernel on the slices of its
     arrays), so the threads run side by side and the result is the same whatever the split.
     ``threads`` defaults to ``torch.get_num_threads()``; each thread takes at least
-    :data:`MIN_ROWS_PER_THREAD` robots, so small batches run in one call on this thread."""
+    :data:`MIN_ROWS_PER_THREAD` robots, so small batches run in one call on this thread.
+    The rows are cut into :data:`SLICES_PER_THREAD` slices a thread, which the threads take
+    one at a time, so that a thread the OS holds back (another process on its core) leaves
+    its share to the others instead of keeping them waiting."""
     threads = torch.get_num_threads() if threads is None else threads
     parts = max(1, min(threads, num // MIN_ROWS_PER_THREAD))
     if parts == 1:
         return [run(slice(0, num))]
-    bounds = [num * k // parts for k in range(parts + 1)]
+    count = min(parts * SLICES_PER_THREAD, num)
+    bounds = [num * k // count for k in range(count + 1)]
+    results: list = [None] * count
+    order = itertools.count()  # next() is atomic under the GIL
+
+    def take() -> None:
+        while (k := next(order)) < count:
+            results[k] = run(slice(bounds[k], bounds[k + 1]))
+
     pool = _threads_pool(parts - 1)
-    others = [
-        pool.submit(run, slice(lo, hi)) for lo, hi in zip(bounds[1:-1], bounds[2:], strict=True)
-    ]
-    first = run(slice(bounds[0], bounds[1]))
-    return [first, *(f.result() for f in others)]
+    others = [pool.submit(take) for _ in range(parts - 1)]
+    take()
+    for future in others:
+        future.result()
+    return results
