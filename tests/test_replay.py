@@ -59,15 +59,21 @@ def assert_same_stacks(reference: TensorDictBase, fast: TensorDictBase, truth: T
         assert per_image.is_contiguous(memory_format=torch.channels_last), key
 
 
-@pytest.mark.parametrize("overrides", [(), tuple(HINT_OVERRIDES)], ids=["global-map", "hint"])
-def test_numba_rebuild_matches_torch_over_rollouts_with_partial_resets(overrides):
+@pytest.mark.parametrize(
+    "overrides, split",
+    [((), False), (tuple(HINT_OVERRIDES), False), (tuple(HINT_OVERRIDES), True)],
+    ids=["global-map", "hint", "hint, transitions split among threads"],
+)
+def test_numba_rebuild_matches_torch_over_rollouts_with_partial_resets(request, overrides, split):
     data, hint = rollout(*overrides)
+    if split:
+        request.getfixturevalue("rows_in_threads")
     flat = data.reshape(-1)
     reference, fast = both_kernels(flat, hint_channel=hint)
     assert_same_stacks(reference, fast, flat)
 
 
-def test_numba_rebuild_matches_torch_for_n_step_transitions():
+def test_numba_rebuild_matches_torch_for_n_step_transitions(rows_in_threads):
     data, _ = rollout()
     n_step = MultiStep(gamma=0.9, n_steps=3)(data.clone()).reshape(-1)
     reference, fast = both_kernels(n_step, shifted_next=False)

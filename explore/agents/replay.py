@@ -25,7 +25,8 @@ Sampling rebuilds two ``[B, C, 64, 64]`` observations per batch. On CPU compiled
 (numba, :func:`_unpacker`) do it, straight from the packed bytes into the two output stacks
 with no temporaries: one table lookup per packed byte, its values written out unrolled. They
 write the stacks in ``torch.channels_last`` memory format, the one the Q-network's
-convolutions read (converting a uint8 stack to it costs torch more than the whole rebuild).
+convolutions read (converting a uint8 stack to it costs torch more than the whole rebuild),
+the sampled transitions split among torch's threads (:func:`~explore.sim.kernels.over_rows`).
 Their values are identical to the torch path's (:func:`~explore.agents.packing.unpack_levels`
 and concatenations, NCHW), which stays the reference the tests hold them to and the path on
 other devices. :class:`RowGatherStorage` gathers the sampled rows of the packed fields with
@@ -44,7 +45,7 @@ from torchrl.envs.transforms import Transform
 
 from explore.agents.packing import digits_per_byte, pack_levels, packed_size, unpack_levels
 from explore.contract import DEMO_ACTION_KEY, OBSERVATION_KEY, PLANNER_ACTION_KEY
-from explore.sim.kernels import check_kernel, numba_serves
+from explore.sim.kernels import check_kernel, numba_serves, over_rows
 
 _KEPT = (
     "action",
@@ -58,6 +59,10 @@ _KEPT = (
     ("next", "done"),
     ("next", "terminated"),
 )
+
+
+#: the planner actions that rebuild the two observations' hint channels
+_HINT_KEYS = (PLANNER_ACTION_KEY, ("next", PLANNER_ACTION_KEY))
 
 
 def unpack_table(levels: int) -> np.ndarray:
@@ -309,19 +314,29 @@ class CompactTransitions(Transform):
         def packed(key) -> np.ndarray:
             return tensordict.get(key).reshape(num, -1).numpy()
 
-        stack, kept = packed("frames"), self._global_channels.tolist()
-        unpack(obs, stack, range(frames))
-        unpack(obs, packed("global"), kept)
-        if self.shifted_next:  # the next stack's first F - 1 frames are this one's last
-            first = packed_size(height * width, self.levels[0])
-            unpack(next_obs, stack[:, first:], range(frames - 1))
-            unpack(next_obs, packed(("next", "frame")), [frames - 1])
-        else:
-            unpack(next_obs, packed(("next", "frame")), range(frames))
-        unpack(next_obs, packed(("next", "global")), kept)
+        stack, glob = packed("frames"), packed("global")
+        next_frame, next_glob = packed(("next", "frame")), packed(("next", "global"))
+        kept = self._global_channels.tolist()
+        hints = None
         if self.hint_channel is not None:
-            for out, key in ((obs, PLANNER_ACTION_KEY), (next_obs, ("next", PLANNER_ACTION_KEY))):
-                _fill_channel(out, self.hint_channel, self._hint_values(tensordict.get(key)))
+            hints = [self._hint_values(tensordict.get(key)) for key in _HINT_KEYS]
+
+        def rebuild(n: slice) -> None:
+            """Both stacks of the sampled transitions ``n``."""
+            unpack(obs[n], stack[n], range(frames))
+            unpack(obs[n], glob[n], kept)
+            if self.shifted_next:  # the next stack's first F - 1 frames are this one's last
+                first = packed_size(height * width, self.levels[0])
+                unpack(next_obs[n], stack[n, first:], range(frames - 1))
+                unpack(next_obs[n], next_frame[n], [frames - 1])
+            else:
+                unpack(next_obs[n], next_frame[n], range(frames))
+            unpack(next_obs[n], next_glob[n], kept)
+            if hints is not None:
+                for out, values in zip((obs, next_obs), hints, strict=True):
+                    _fill_channel(out[n], self.hint_channel, values[n])
+
+        over_rows(num, rebuild)
         return tuple(
             torch.from_numpy(x).reshape(*shape, height, width, channels).movedim(-1, -3)
             for x in (obs, next_obs)

@@ -40,6 +40,10 @@ Every policy reads ``belief [B, H, W]``, ``pose [B, 3]`` and ``collided [B, 1]``
    time they were, so that a frontier given up early is tried again with more map, and never
    twice on the same map: the row cannot loop.
 
+The rows are split among torch's threads (:func:`explore.sim.kernels.over_rows`); each thread
+searches on its own scratch buffers, and a row's state and memo are its own, so its actions are
+the same whatever the split.
+
 **Escape rule.** A plan never enters a pocket with no way on: it only uses known free cells, and
 every forward move it takes is reversible (turning round and driving forward retraces the same
 sub-step positions backwards, to float32 rounding), so every pose the robot reaches on a plan

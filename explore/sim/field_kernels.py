@@ -22,7 +22,9 @@ image. Their outputs are identical to those of the batched torch kernels of
   ``argmin``'s first-of-equals rule, the crop gather) and :func:`distance_at_rows` reads
   :func:`~explore.sim.frontier_field.distance_at`.
 
-Block grids are passed flattened, ``[N, h * w]`` (index ``row * w + col``). Every float is the
+They release the GIL (``nogil``) and :class:`~explore.sim.field_state.FrontierField` splits the
+robots among torch's threads (:func:`explore.sim.kernels.over_rows`). Block grids are passed
+flattened, ``[N, h * w]`` (index ``row * w + col``). Every float is the
 same IEEE float32 operation as in torch: ``d + 1`` and ``d + float32(sqrt 2)`` (adding to the
 minimum of neighbours equals the minimum of the sums, rounding being monotonic).
 """

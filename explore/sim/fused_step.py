@@ -16,11 +16,11 @@ node is visible iff its parent is visible and the parent's cell is free, so a pr
 in-view sector that jumps over the subtree of every cell that is not free visits exactly the
 visible nodes, with no per-node state: the work per robot is the number of trie nodes it sees.
 
-It runs on the calling thread, robots one after another, and releases the GIL (``nogil``). A
-version parallel over robots (``prange`` on numba's OpenMP layer, 2 threads) measured 1.2-1.3x
-faster at B=256 on this 2-core machine and no faster at B=16; it is not used because once its
-OpenMP pool has started, a forked child process hangs in its first OpenMP region (measured: even
-where torch runs on one thread, which otherwise forks safely).
+It steps the robots of ``rows`` one after another and releases the GIL (``nogil``), so the env
+splits a batch's robots among torch's threads with :func:`explore.sim.kernels.over_rows`, each
+thread running this kernel on its own rows. Those are Python threads, not numba's OpenMP layer
+(``prange``): once an OpenMP pool has started, a forked child process hangs in its first
+OpenMP region (measured: even where torch runs on one thread, which otherwise forks safely).
 
 Coordinates are padded grid cells as in :mod:`explore.sim.grid` (``[B, Hp, Wp]`` uint8 grids with
 an occupied margin of ``M`` cells around the ``H x W`` map canvas); flat offsets are over ``Wp``.

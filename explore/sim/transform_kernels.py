@@ -18,8 +18,8 @@ them to and the CUDA path: the window's 64-bit words are built by the same bit o
 produced by the same IEEE float32 operations in the same order, cluster sums are exact in
 float64 whatever their order, and ties are broken as the torch code breaks them (the first
 cluster in raster order of its first block, the nearest obstacle column in the torch search
-order). They run on the calling thread and release the GIL (``nogil``), like
-:mod:`explore.sim.fused_step`.
+order). They release the GIL (``nogil``), and their callers split the robots among torch's
+threads (:func:`explore.sim.kernels.over_rows`), like :mod:`explore.sim.fused_step`'s.
 """
 
 import numba
