@@ -4,7 +4,9 @@ Figures (one JSON object on stdout, progress on stderr):
 
 * ``base_env``: :class:`~explore.envs.GridExplorerEnv` steps per second for each batch size, on
   each device, stepping through TorchRL's ``step_and_maybe_reset`` (what a collector calls) with
-  uniform random actions; ``reset_ms`` for a full reset and ``partial_reset_ms`` for one row;
+  uniform random actions; ``reset_ms`` for a full reset and ``partial_reset_ms`` for one row
+  (``partial_reset_own_ms``: the env's own ``_reset`` of that row alone, without TorchRL's merge
+  of the returned keys into every row, which is most of ``partial_reset_ms`` at large B);
   ``state_bytes_per_env`` for the env's own tensors per batch row. ``--kernel`` picks its step
   kernel (default ``auto``: the fused numba kernel on CPU); the composed envs below always use
   the default.
@@ -35,7 +37,7 @@ from pathlib import Path
 import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
-from tensordict import TensorDictBase
+from tensordict import TensorDict, TensorDictBase
 
 from explore.agents.dqn import (
     learn_step,
@@ -99,11 +101,17 @@ def bench_base_env(maps, batch_sizes, steps: int, device: str, kernel: str = "au
         start = time.perf_counter()
         env.reset(td)
         partial_ms = (time.perf_counter() - start) * 1e3
+        del td  # nobody keeps a belief view, as in training: no copy-on-write below
+        request = TensorDict({"_reset": reset_mask}, batch_size=(num,), device=env.device)
+        start = time.perf_counter()
+        env._reset(request)  # the env's own work, without TorchRL's merge into every row
+        partial_own_ms = (time.perf_counter() - start) * 1e3
         results[str(num)] = {
             "steps_per_s": round(num / seconds),
             "step_ms": round(seconds * 1e3, 3),
             "reset_ms": round(reset_ms, 2),
             "partial_reset_ms": round(partial_ms, 2),
+            "partial_reset_own_ms": round(partial_own_ms, 2),
             "state_bytes_per_env": _state_bytes(env),
         }
         print(f"base env {device} {env.kernel} B={num}: {results[str(num)]}", file=sys.stderr)

@@ -16,5 +16,7 @@ def test_bench_stdout_is_json_alone(tmp_path):
     )
     report = json.loads(run.stdout)  # fails on any log line on stdout
     assert report == json.loads(out.read_text())
-    assert report["base_env"]["cpu"]["2"]["steps_per_s"] > 0
+    base = report["base_env"]["cpu"]["2"]
+    assert base["steps_per_s"] > 0
+    assert base["partial_reset_own_ms"] > 0
     assert {"full_env", "full_env_frontier_field", "full_env_planner_hint"} <= report.keys()
