@@ -24,6 +24,7 @@ from explore.sim.motion_search import (
     heuristic_offset,
     label_clusters,
     pose_search,
+    search_scratch,
     search_tables,
     step_reach,
     update_layers,
@@ -45,26 +46,10 @@ def layers(belief: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return fits, frontier
 
 
-def scratch(belief: np.ndarray) -> dict[str, np.ndarray]:
-    cells = belief.size
-    states = cells * TABLES.num_headings
-    return {
-        "scratch_g": np.zeros(states, dtype=np.int32),
-        "scratch_stamp": np.zeros(states, dtype=np.int32),
-        "scratch_parent": np.zeros(states, dtype=np.int32),
-        "scratch_pos": np.zeros((states, 2), dtype=np.float32),
-        "cast_stamp": np.zeros(cells, dtype=np.int32),
-        "cast_mask": np.zeros(cells, dtype=np.int64),
-        "cast_u": np.zeros((cells, TABLES.num_headings), dtype=np.int64),
-        "cast_count": np.zeros((cells, TABLES.num_headings), dtype=np.int64),
-        "heap": np.empty(3 * 200_000 + 8, dtype=np.int64),
-    }
-
-
 def search(belief, target, start, heading, stamp=1, work=None):
     """pose_search as the planners call it; ``start`` is the canvas position ``(row, col)``."""
     fits, _ = layers(belief)
-    work = work or scratch(belief)
+    work = work or search_scratch(belief.size, TABLES.num_headings, 200_000)
     offset, reach = heuristic_offset(VIEW_RANGE), step_reach(PARAMS)
     width = belief.shape[1]
     robot = int(np.floor(start[0])) * width + int(np.floor(start[1]))
@@ -181,7 +166,7 @@ def test_cast_view_walks_the_trie_depth_first_as_the_laser_order_defines_it():
 def brute_force_steps(belief, target, start, heading, max_depth=40) -> int | None:
     """Fewest steps to a viewing pose: breadth-first over exact float32 poses, nothing merged."""
     fits, _ = layers(belief)
-    work = scratch(belief)
+    work = search_scratch(belief.size, TABLES.num_headings, 200_000)
     last = TABLES.substeps.shape[1] - 1
     frontier = {
         (np.float32(start[0] + TABLES.margin), np.float32(start[1] + TABLES.margin), heading)

@@ -85,6 +85,7 @@ from explore.sim.motion_search import (
     label_clusters,
     pose_search,
     refresh_layers,
+    search_scratch,
     search_tables,
     step_reach,
     update_layers,
@@ -682,17 +683,8 @@ class MotionFrontierPlanner(TensorDictModuleBase):
         ident = threading.get_ident()
         if ident not in self._scratch:
             cells = height * width
-            states = cells * self.tables.num_headings
-            scratch = {
-                "scratch_g": np.zeros(states, dtype=np.int32),
-                "scratch_stamp": np.zeros(states, dtype=np.int32),
-                "scratch_parent": np.zeros(states, dtype=np.int32),
-                "scratch_pos": np.zeros((states, 2), dtype=np.float32),
-                "cast_stamp": np.zeros(cells, dtype=np.int32),
-                "cast_mask": np.zeros(cells, dtype=np.int64),
-                "cast_u": np.zeros((cells, self.tables.num_headings), dtype=np.int64),
-                "cast_count": np.zeros((cells, self.tables.num_headings), dtype=np.int64),
-                "search_heap": np.empty(3 * int(self._int_config[3]) + 8, dtype=np.int64),
+            scratch = search_scratch(cells, self.tables.num_headings, int(self._int_config[3]))
+            scratch |= {
                 "label_seen": np.zeros(cells, dtype=np.int32),
                 "label_buffer": np.empty(cells, dtype=np.int64),
                 "target": np.zeros((height, width), dtype=bool),

@@ -443,6 +443,24 @@ def field_scratch(cells: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
     )
 
 
+def search_scratch(cells: int, num_headings: int, max_expansions: int) -> dict[str, np.ndarray]:
+    """Empty scratch of :func:`pose_search` for maps of ``cells`` cells and ``max_expansions``,
+    in the order of its arguments ``scratch_g`` .. ``heap``; reused across searches (each
+    search's ``stamp`` tells its entries from older ones)."""
+    states = cells * num_headings
+    return {
+        "scratch_g": np.zeros(states, dtype=np.int32),
+        "scratch_stamp": np.zeros(states, dtype=np.int32),
+        "scratch_parent": np.zeros(states, dtype=np.int32),
+        "scratch_pos": np.zeros((states, 2), dtype=np.float32),
+        "cast_stamp": np.zeros(cells, dtype=np.int32),
+        "cast_mask": np.zeros(cells, dtype=np.int64),
+        "cast_u": np.zeros((cells, num_headings), dtype=np.int64),
+        "cast_count": np.zeros((cells, num_headings), dtype=np.int64),
+        "search_heap": np.empty(3 * max_expansions + 8, dtype=np.int64),
+    }
+
+
 @numba.njit(cache=True, nogil=True)
 def field_open(
     sources: np.ndarray,
