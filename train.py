@@ -79,6 +79,7 @@ from explore.pipeline import (
     planner_hint_channel,
 )
 from explore.policies import resolve_policy
+from explore.threads import use_threads
 
 logger = logging.getLogger("train")
 
@@ -477,13 +478,8 @@ def train(cfg: DictConfig, run_dir: Path, arguments: tuple[str, ...] = ()) -> di
     ``total_frames=0`` ends it there, with ``last.pt``.
     """
     torch.manual_seed(cfg.seed)
-    torch.set_num_threads(cfg.threads)
-    logger.info(
-        "run directory %s; torch threads %d (threads=), OMP_WAIT_POLICY=%s",
-        run_dir,
-        torch.get_num_threads(),
-        os.environ.get("OMP_WAIT_POLICY"),
-    )
+    logger.info("run directory %s", run_dir)
+    use_threads(cfg.threads)
     eval_env = make_eval_env(cfg)
     if cfg.total_frames > 0:
         env_fn = partial(make_env, cfg.env, make_maps(cfg.env, "train"), seed=cfg.seed)

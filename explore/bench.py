@@ -56,6 +56,7 @@ from explore.maps import procedural_mapset
 from explore.memory import keep_freed_memory
 from explore.pipeline import make_env, make_maps, observation_levels, planner_hint_channel
 from explore.sim.kernels import KERNELS
+from explore.threads import use_threads
 
 
 def _timed_steps(env, steps: int, warmup: int = 3) -> float:
@@ -242,7 +243,7 @@ def main(argv: list[str] | None = None) -> dict:
     train_batches = preset["train_batches"] if args.train_batches is None else args.train_batches
     _logs_to_stderr()
     keep_freed_memory()
-    torch.set_num_threads(args.threads)
+    use_threads(args.threads)
     devices = args.devices or ["cpu"] + (["cuda"] if torch.cuda.is_available() else [])
     maps = procedural_mapset(args.maps, seed=0)
     report = {

@@ -38,6 +38,7 @@ import explore.config  # noqa: F401  (registers the config schemas)
 from explore.agents.demonstrations import read_lookahead_actions, training_demonstrations
 from explore.contract import MAP_INDEX_KEY, OBSERVATION_KEY, PLANNER_ACTION_KEY
 from explore.policies import load_policy
+from explore.threads import use_threads
 
 #: thresholds on the predicted gap (in units of ``scale`` x AUC) at which departures are counted
 THRESHOLDS = (0.0, 0.25, 0.5, 1.0, 2.0)
@@ -227,7 +228,7 @@ def main(argv: list[str] | None = None) -> dict:
     args = parser.parse_intermixed_args(argv)
     files = [Path(item) for item in args.inputs if "=" not in item]
     overrides = [item for item in args.inputs if "=" in item]
-    torch.set_num_threads(args.threads)
+    use_threads(args.threads)
     configs = Path(__file__).resolve().parents[2] / "configs"
     with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
         cfg = compose(config_name=args.config_name, overrides=overrides)

@@ -33,6 +33,7 @@ from explore.evaluation.protocol import run_episodes
 from explore.maps.houseexpo import HOUSEEXPO_PATH_VARIABLE
 from explore.pipeline import load_maps
 from explore.policies import load_policy, resolve_policy
+from explore.threads import use_threads
 
 PHASES = ((0, 25), (25, 50), (50, 100), (100, 200), (0, 200))
 
@@ -113,7 +114,7 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
         "--bonus", type=float, nargs="+", default=None, help="act through HintBonus with each"
     )
     args = parser.parse_args(argv)
-    torch.set_num_threads(args.threads)
+    use_threads(args.threads)
     trained = OmegaConf.create(read_checkpoint(resolve_policy(args.policy))["config"])
     env_cfg = OmegaConf.merge(trained.env, {"houseexpo_path": args.houseexpo_path})
     # the maps at the policy's own resolution

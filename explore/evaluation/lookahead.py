@@ -38,6 +38,7 @@ from explore.envs.grid_explorer import GridExplorerEnv
 from explore.evaluation.metrics import coverage_auc
 from explore.evaluation.runner import load_eval_maps
 from explore.pipeline import eval_env_config, sim_params
+from explore.threads import use_threads
 
 
 @dataclass
@@ -146,7 +147,7 @@ def main(argv: list[str] | None = None) -> dict:
     )
     parser.add_argument("overrides", nargs="*", help="configs/eval.yaml overrides (maps, env)")
     args = parser.parse_args(argv)
-    torch.set_num_threads(args.threads)
+    use_threads(args.threads)
     configs = Path(__file__).resolve().parents[2] / "configs"
     with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
         cfg = compose(config_name="eval", overrides=args.overrides)

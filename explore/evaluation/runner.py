@@ -8,7 +8,6 @@ comparison of :mod:`explore.evaluation.paired`) and the GIF, and returns the sum
 
 import json
 import logging
-import os
 import re
 import time
 from pathlib import Path
@@ -28,6 +27,7 @@ from explore.evaluation.protocol import EpisodeCurves, evaluate
 from explore.evaluation.report import write_gif, write_report
 from explore.maps import MapSet
 from explore.pipeline import eval_env_config, load_maps
+from explore.threads import use_threads
 
 logger = logging.getLogger(__name__)
 
@@ -54,12 +54,7 @@ def run_evaluation(cfg: DictConfig, out_dir: str | Path) -> dict:
     Returns:
         ``{"summary": {policy: {group: stats}}, "table": markdown, "seconds": {policy: s}}``.
     """
-    torch.set_num_threads(cfg.threads)
-    logger.info(
-        "torch threads %d (threads=), OMP_WAIT_POLICY=%s",
-        torch.get_num_threads(),
-        os.environ.get("OMP_WAIT_POLICY"),
-    )
+    use_threads(cfg.threads)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     maps = load_eval_maps(cfg)
