@@ -21,7 +21,7 @@ logger = logging.getLogger(__name__)
 BUSY_MARGIN = 0.8
 
 
-def busy_cores() -> float | None:
+def load_average() -> float | None:
     """Runnable processes, averaged over the last minute (``os.getloadavg``), or None where
     the platform has no load average."""
     try:
@@ -41,7 +41,7 @@ def use_threads(threads: int) -> None:
         torch.get_num_threads(),
         os.environ.get("OMP_WAIT_POLICY"),
     )
-    cores, load = os.cpu_count() or 1, busy_cores()
+    cores, load = os.cpu_count() or 1, load_average()
     if threads > 1 and load is not None and load >= cores - threads + BUSY_MARGIN:
         logger.warning(
             "the last minute's load average is %.1f on %d cores: other work is running, and %d "

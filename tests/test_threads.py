@@ -20,7 +20,7 @@ def test_use_threads_sets_torch_and_warns_only_when_other_work_holds_the_cores(
     monkeypatch, caplog, restore_threads, load, warned
 ):
     monkeypatch.setattr(threads.os, "cpu_count", lambda: 2)
-    monkeypatch.setattr(threads, "busy_cores", lambda: load)
+    monkeypatch.setattr(threads, "load_average", lambda: load)
     with caplog.at_level(logging.INFO, logger=threads.__name__):
         threads.use_threads(2)
     assert torch.get_num_threads() == 2
@@ -32,7 +32,7 @@ def test_use_threads_sets_torch_and_warns_only_when_other_work_holds_the_cores(
 
 
 def test_one_thread_is_never_warned_about(monkeypatch, caplog, restore_threads):
-    monkeypatch.setattr(threads, "busy_cores", lambda: 99.0)
+    monkeypatch.setattr(threads, "load_average", lambda: 99.0)
     with caplog.at_level(logging.INFO, logger=threads.__name__):
         threads.use_threads(1)
     assert torch.get_num_threads() == 1
