@@ -15,6 +15,5 @@ hydra:
   run:                      # output_dir, when given, is the run directory (eval.log included)
     dir: ${explore.or:${output_dir},outputs/eval/${now:%Y-%m-%d}/${now:%H-%M-%S}}
   callbacks:
-    check_config:           # every range, before the run directory is created
-      _target_: explore.config.CheckConfig
-      schema: eval
+    check_config:           # every range and policy, before the run directory is created
+      _target_: explore.evaluation.runner.CheckEvalRun

@@ -101,17 +101,34 @@ def markdown_table(summaries: Mapping[str, Mapping[str, Mapping]], group: str = 
     return "\n".join(lines)
 
 
+#: line styles and markers cycled over the policies of :func:`plot_coverage`, so that curves
+#: lying on top of each other stay visible
+LINE_STYLES = ("-", "--", "-.", ":")
+MARKERS = ("o", "s", "^", "D", "v", "x", "P", "*")
+
+
 def plot_coverage(curves: Mapping[str, EpisodeCurves], path: Path) -> None:
     """Mean coverage against steps per policy with the interquartile band (PNG, Agg: a bare
-    :class:`~matplotlib.figure.Figure`, no pyplot state)."""
+    :class:`~matplotlib.figure.Figure`, no pyplot state). Each policy has its own line style
+    and markers, placed at steps offset per policy, so identical curves remain distinguishable."""
     fig = Figure(figsize=(7, 4.5), dpi=120)
     ax = fig.subplots()
-    for policy, c in curves.items():
+    every = 20
+    for k, (policy, c) in enumerate(curves.items()):
         coverage = c.coverage.numpy()
         steps = np.arange(coverage.shape[1])
-        (line,) = ax.plot(steps, coverage.mean(0), label=policy)
+        (line,) = ax.plot(
+            steps,
+            coverage.mean(0),
+            label=policy,
+            linestyle=LINE_STYLES[k % len(LINE_STYLES)],
+            marker=MARKERS[k % len(MARKERS)],
+            markevery=(k * every // max(len(curves), 1) % every, every),
+            markersize=5,
+            markerfacecolor="none",
+        )
         low, high = np.percentile(coverage, [25, 75], axis=0)
-        ax.fill_between(steps, low, high, color=line.get_color(), alpha=0.2, linewidth=0)
+        ax.fill_between(steps, low, high, color=line.get_color(), alpha=0.15, linewidth=0)
     ax.set_xlabel("step")
     ax.set_ylabel("coverage (mean, interquartile band)")
     ax.set_ylim(0, 1)
@@ -134,30 +151,43 @@ GIF_LEGEND = (
 )
 
 
-def _gif_panel(width: int, font: ImageFont.ImageFont, caption: str) -> Image.Image:
-    """The strip under each GIF frame: ``caption`` and the colour legend, ``width`` px wide."""
-    line = round(font.size * 1.5)
-    labels = [(label, COLOURS[key]) for label, key in GIF_LEGEND]
-    swatch = font.size
-    # lay the legend out in as many rows as the width needs
-    rows, row, used = [], [], 0
-    for label, colour in labels:
-        item = swatch + 4 + round(font.getlength(label)) + 12
-        if row and used + item > width:
-            rows.append(row)
-            row, used = [], 0
-        row.append((label, colour, item))
+def _rows(widths: Sequence[int], width: int) -> list[list[int]]:
+    """Indices of items of ``widths`` px laid out left to right in rows at most ``width`` px
+    wide (an item wider than a row gets a row of its own)."""
+    rows: list[list[int]] = [[]]
+    used = 0
+    for k, item in enumerate(widths):
+        if rows[-1] and used + item > width:
+            rows.append([])
+            used = 0
+        rows[-1].append(k)
         used += item
-    rows.append(row)
-    panel = Image.new("RGB", (width, line * (1 + len(rows)) + 4), (255, 255, 255))
+    return rows
+
+
+def _gif_panel(width: int, font: ImageFont.ImageFont, caption: Sequence[str]) -> Image.Image:
+    """The strip under each GIF frame, ``width`` px wide: the ``caption`` parts, then the colour
+    legend, each wrapped onto as many rows as the width needs."""
+    line = round(font.size * 1.5)
+    swatch = font.size
+    text_widths = [round(font.getlength(part)) + 12 for part in caption]
+    legend = [(label, COLOURS[key]) for label, key in GIF_LEGEND]
+    legend_widths = [swatch + 4 + round(font.getlength(label)) + 12 for label, _ in legend]
+    text_rows, legend_rows = _rows(text_widths, width - 4), _rows(legend_widths, width - 4)
+    panel = Image.new("RGB", (width, line * (len(text_rows) + len(legend_rows)) + 4), "white")
     draw = ImageDraw.Draw(panel)
-    draw.text((4, 2), caption, fill=(0, 0, 0), font=font)
-    for r, entries in enumerate(rows):
-        x, y = 4, line * (r + 1) + 2
-        for label, colour, item in entries:
+    for r, row in enumerate(text_rows):
+        x = 4
+        for k in row:
+            draw.text((x, line * r + 2), caption[k], fill=(0, 0, 0), font=font)
+            x += text_widths[k]
+    for r, row in enumerate(legend_rows, start=len(text_rows)):
+        x, y = 4, line * r + 2
+        for k in row:
+            label, colour = legend[k]
             draw.rectangle([x, y, x + swatch, y + swatch], fill=colour, outline=(0, 0, 0))
             draw.text((x + swatch + 4, y), label, fill=(0, 0, 0), font=font)
-            x += item
+            x += legend_widths[k]
     return panel
 
 
@@ -181,14 +211,17 @@ def write_gif(
     height, width = frames[0].shape[:2]
     scale = max(scale, -(-min_side_px // max(height, width)))
     font = ImageFont.load_default(size=max(12, min(18, width * scale // 32)))
-    images = []
+    panels = []
     for step, frame in enumerate(frames):
         picture = Image.fromarray(np.kron(frame, np.ones((scale, scale, 1), dtype=np.uint8)))
-        caption = f"step {step}/{len(frames) - 1}"
+        caption = [f"step {step}/{len(frames) - 1}"]
         if coverage is not None:
-            caption += f"   coverage {coverage[step]:.2f}"
-        panel = _gif_panel(picture.width, font, caption)
-        image = Image.new("RGB", (picture.width, picture.height + panel.height))
+            caption.append(f"coverage {coverage[step]:.2f}")
+        panels.append((picture, _gif_panel(picture.width, font, caption)))
+    height = max(picture.height + panel.height for picture, panel in panels)
+    images = []
+    for picture, panel in panels:  # one size for every frame, whatever its caption's rows
+        image = Image.new("RGB", (picture.width, height), "white")
         image.paste(picture, (0, 0))
         image.paste(panel, (0, picture.height))
         images.append(image)

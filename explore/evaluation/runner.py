@@ -15,6 +15,8 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from explore.config import CheckConfig, ConfigError, validate_eval_config
+
 from explore.evaluation.metrics import (
     mean_over_starts,
     per_map_metrics,
@@ -22,7 +24,7 @@ from explore.evaluation.metrics import (
     summarise,
 )
 from explore.evaluation.paired import paired_differences, paired_markdown
-from explore.evaluation.policies import policy_factory
+from explore.evaluation.lineup import lineup_problems, policy_factory
 from explore.evaluation.protocol import EpisodeCurves, evaluate
 from explore.evaluation.report import write_gif, write_report
 from explore.maps import MapSet
@@ -30,6 +32,25 @@ from explore.pipeline import eval_env_config, load_maps
 from explore.threads import use_threads
 
 logger = logging.getLogger(__name__)
+
+
+def validate_eval_run(cfg: DictConfig) -> None:
+    """Raise :class:`~explore.config.ConfigError` listing every impossible value of ``cfg``
+    (:func:`~explore.config.validate_eval_config`), or else every policy of ``cfg.policies``
+    that cannot be evaluated (:func:`~explore.evaluation.lineup.lineup_problems`)."""
+    validate_eval_config(cfg)
+    problems = lineup_problems(cfg.policies)
+    if problems:
+        raise ConfigError("cannot evaluate:\n  " + "\n  ".join(problems))
+
+
+class CheckEvalRun(CheckConfig):
+    """Hydra callback of ``configs/eval.yaml``: :func:`validate_eval_run` before Hydra creates
+    the run directory, so a refused command prints one message, writes nothing and exits with
+    status 2."""
+
+    def __init__(self) -> None:
+        self.validate = validate_eval_run
 
 
 def load_eval_maps(cfg: DictConfig) -> MapSet:
@@ -54,6 +75,7 @@ def run_evaluation(cfg: DictConfig, out_dir: str | Path) -> dict:
     Returns:
         ``{"summary": {policy: {group: stats}}, "table": markdown, "seconds": {policy: s}}``.
     """
+    validate_eval_run(cfg)
     use_threads(cfg.threads)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
