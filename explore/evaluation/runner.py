@@ -16,7 +16,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from explore.config import CheckConfig, ConfigError, validate_eval_config
-
+from explore.evaluation.lineup import lineup_problems, policy_factory
 from explore.evaluation.metrics import (
     mean_over_starts,
     per_map_metrics,
@@ -24,7 +24,6 @@ from explore.evaluation.metrics import (
     summarise,
 )
 from explore.evaluation.paired import paired_differences, paired_markdown
-from explore.evaluation.lineup import lineup_problems, policy_factory
 from explore.evaluation.protocol import EpisodeCurves, evaluate
 from explore.evaluation.report import write_gif, write_report
 from explore.maps import MapSet
