@@ -16,7 +16,6 @@ from explore.baselines import make_baseline
 from explore.config import ConfigError, validate_train_config
 from explore.contract import COVERAGE_KEY, DEMO_ACTION_KEY, PLANNER_ACTION_KEY
 from explore.envs import GridExplorerEnv
-from explore.evaluation.lookahead import one_step_lookahead
 from explore.maps.houseexpo import read_ids
 from explore.pipeline import (
     eval_env_config,
@@ -26,6 +25,7 @@ from explore.pipeline import (
     planner_hint_channel,
     sim_params,
 )
+from explore.studies.lookahead import one_step_lookahead
 
 ROOT = Path(__file__).resolve().parents[1]
 STEPS = 16

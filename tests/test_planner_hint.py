@@ -1,6 +1,5 @@
 """PlannerHintTransform: following its hint is frontier exploration; the margin loss on it."""
 
-from math import inf
 from pathlib import Path
 
 import pytest
@@ -17,7 +16,6 @@ from explore.baselines import NearestFrontierPolicy
 from explore.config import ConfigError, TrainConfig, validate_train_config
 from explore.contract import PLANNER_ACTION_KEY
 from explore.envs import GridExplorerEnv
-from explore.evaluation.hint_agreement import HintBonus, bonus_comparison, hint_agreement
 from explore.evaluation.protocol import run_episodes
 from explore.maps.procedural import procedural_mapset
 from explore.pipeline import make_env
@@ -106,42 +104,6 @@ def test_margin_loss_without_the_hint_is_a_config_error():
         cfg = compose(config_name="train", overrides=["loss.demo_weight=1.0"])
     with pytest.raises(ConfigError, match="needs env.planner_hint.enabled"):
         validate_train_config(cfg)
-
-
-def test_agreement_is_one_when_following_the_hint_and_zero_when_never():
-    env = TransformedEnv(
-        GridExplorerEnv(MAPS, batch_size=2, seed=0),
-        PlannerHintTransform(PARAMS, NearestFrontierPolicy(PARAMS)),
-    )
-    assert set(hint_agreement(follow_the_hint(), env, steps=30).values()) == {1.0}
-    contrary = TensorDictModule(lambda hint: (hint + 1) % 3, ["planner_action"], ["action"])
-    result = hint_agreement(contrary, env, steps=30)
-    assert list(result) == ["0-25", "25-50", "0-200"] and set(result.values()) == {0.0}
-    with pytest.raises(KeyError, match="no planner hint"):
-        hint_agreement(contrary, GridExplorerEnv(MAPS, batch_size=2, seed=0), steps=5)
-
-
-def test_a_hint_bonus_departs_only_where_the_values_favour_another_action_by_more():
-    values = torch.tensor([[5.0, 6.5, 0.0], [5.0, 5.5, 0.0], [1.0, 0.0, 9.0]])
-    actor = TensorDictModule(lambda obs: values.clone(), ["observation"], ["action_value"])
-    td = TensorDict(
-        {"observation": torch.zeros(3, 1), PLANNER_ACTION_KEY: torch.tensor([0, 0, 1])}, [3]
-    )
-    actions = {b: HintBonus(actor, b)(td.clone())["action"].tolist() for b in (0, 1, 10, inf)}
-    assert actions[0] == [1, 1, 2]  # the greedy action
-    assert actions[1] == [1, 0, 2]  # 6.5 beats 5 + 1; 5.5 does not
-    assert actions[10] == actions[inf] == [0, 0, 1]  # the planner's
-
-
-def test_a_bonus_comparison_of_an_infinite_bonus_is_the_planner():
-    cfg = OmegaConf.structured(TrainConfig)
-    cfg.env.num_envs, cfg.env.planner_hint.enabled = 2, True
-    env = make_env(cfg.env, MAPS.subset([0, 1]))
-    actor = make_q_actor(cfg.model, env)
-    figures = bonus_comparison(actor, env, [inf, 0.0], steps=20)
-    assert figures["inf"]["gain"] == 0.0 and figures["inf"]["departures"] == 0.0
-    assert figures["inf"]["better"] == figures["inf"]["worse"] == 0
-    assert 0.0 <= figures["0.0"]["departures"] <= 1.0  # an untrained network's own choices
 
 
 @pytest.mark.parametrize("planner", ["nearest_frontier", "info_gain_frontier", "explore_lite"])

@@ -1,12 +1,15 @@
-"""The README's Python examples run as written and print what the README says they print."""
+"""The README's Python examples run as written and print what the README says they print; its
+``train.py`` and ``eval.py`` commands compose their configs."""
 
 import contextlib
 import io
 import re
+import shlex
 from pathlib import Path
 
 import pytest
 import torch
+from hydra import compose, initialize_config_dir
 
 from explore.contract import FREE
 
@@ -97,3 +100,64 @@ def test_own_maps_example_explores_the_png_plan(tmp_path, monkeypatch):
     coverage = final_coverage(namespace)
     assert printed_numbers(printed) == pytest.approx(coverage.tolist(), abs=5e-5)
     assert (coverage > 0).all()
+
+
+def readme_commands() -> list[tuple[str, str, list[str]]]:
+    """Every ``train.py`` / ``eval.py`` command of the README's shell blocks: (its text, the
+    config it composes, its ``key=value`` overrides)."""
+    commands = []
+    for block in re.findall(r"```bash\n(.*?)```", README.read_text(), flags=re.S):
+        for line in block.replace("\\\n", " ").splitlines():
+            words = shlex.split(line, comments=True)
+            scripts = [i for i, w in enumerate(words) if w in ("train.py", "eval.py")]
+            if not scripts:
+                continue
+            args = words[scripts[0] + 1 :]
+            name = "eval" if words[scripts[0]] == "eval.py" else "train"
+            if "--config-name" in args:
+                at = args.index("--config-name")
+                name = args[at + 1]
+                del args[at : at + 2]
+            placeholder = re.compile(r"<[^>]+>")  # outputs/<run>/...: the user's own path
+            commands.append((line.strip(), name, [placeholder.sub("X", a) for a in args]))
+    return commands
+
+
+def test_the_readme_shows_training_and_evaluation_commands():
+    names = {name for _, name, _ in readme_commands()}
+    assert {"train", "eval", "smoke", "hinted"} <= names
+
+
+@pytest.mark.parametrize("command", readme_commands(), ids=lambda c: c[0][:80])
+def test_every_readme_command_composes_its_config(command):
+    """A renamed or misspelt key, a wrong type or a missing config fails Hydra's compose."""
+    _, name, overrides = command
+    with initialize_config_dir(config_dir=str(README.parent / "configs"), version_base="1.3"):
+        cfg = compose(config_name=name, overrides=overrides)
+    assert cfg.env is not None
+
+
+def inline_overrides() -> list[str]:
+    """The ``key=value`` settings the README's prose names with a literal value (not a
+    placeholder such as ``PATH`` or ``<policy>``)."""
+    prose = re.sub(r"```.*?```", "", README.read_text(), flags=re.S)
+    found = re.findall(r"`(\+?[a-z_][a-z_.]*=[a-z0-9_.\-]+)`", prose)
+    return sorted(set(found))
+
+
+def composes(name: str, override: str) -> bool:
+    with initialize_config_dir(config_dir=str(README.parent / "configs"), version_base="1.3"):
+        try:
+            compose(config_name=name, overrides=[override])
+        except Exception:
+            return False
+    return True
+
+
+def test_the_readme_names_settings_in_its_prose():
+    assert {"model.action_mask=true", "env.planner_hint.enabled=true"} <= set(inline_overrides())
+
+
+@pytest.mark.parametrize("override", inline_overrides())
+def test_every_setting_the_readme_names_exists(override):
+    assert composes("train", override) or composes("eval", override)

@@ -1,9 +1,9 @@
 """How often a hinted policy does what its planner hint says, by phase of the episode, and
 what its departures are worth when it trusts the planner by a bonus.
 
-    python -m explore.evaluation.hint_agreement dqn_houseexpo \\
+    python -m explore.studies.hint_agreement dqn_houseexpo \\
         --id-file small_medium_test_100
-    python -m explore.evaluation.hint_agreement CHECKPOINT --id-file small_medium_train_200 \\
+    python -m explore.studies.hint_agreement CHECKPOINT --id-file small_medium_train_200 \\
         --bonus 0 1 2 4
 
 A policy trained with :class:`~explore.transforms.PlannerHintTransform` sees the action of a

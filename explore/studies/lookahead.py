@@ -1,23 +1,22 @@
 """How much better than a planner one-step departures can do, knowing the map (an upper bound).
 
-    python -m explore.evaluation.lookahead env=houseexpo maps.id_file=small_medium_train_200 \\
+    python -m explore.studies.lookahead env=houseexpo maps.id_file=small_medium_train_200 \\
         maps.limit=18 --planner nearest_frontier --out lookahead.json
 
 The rollout algorithm (Bertsekas): at every step ``t`` of an episode, try each action after the
 history so far, follow the planner from ``t + 1`` to the end of the budget, and keep the action
 whose whole episode has the best coverage AUC (the planner's own action on ties; never a
 forward move into a wall the belief knows, which the action mask of a policy rules out, and which
-would only wait a step). The simulator
-is deterministic, so each trial is exact, and the result is never worse than the planner. It
-reads the true map through its trials, which a robot cannot: it measures the headroom a policy
-that departs from the planner could at best claim, and where in the episode the departures pay.
+would only wait a step). The simulator is deterministic, so each trial is exact, and the result
+is never worse than the planner. It reads the true map through its trials, which a robot cannot:
+it measures the headroom a policy that departs from the planner could at best claim, and where
+in the episode the departures pay.
 
 Each trial replays the history from the episode's start (the env has no state copy), so an
 episode of ``T`` steps costs ``T`` batched episodes over ``3 x maps`` rows; ``--trial-steps N``
-tries departures at the first ``N`` steps only (``N`` batched episodes), where most of those that
-pay lie. ``--actions`` saves every map's actions, the demonstrations of
-:mod:`explore.agents.demonstrations`, and every trial's value (``trial_auc``: the AUC each
-action leads to at each trial step, the planner's exact ``Q(s, a)`` on that map).
+tries departures at the first ``N`` steps only (``N`` batched episodes). ``--actions`` saves
+every map's actions and every trial's value (``trial_auc``: the AUC each action leads to at each
+trial step, the planner's exact ``Q(s, a)`` on that map), read back by :func:`read_actions`.
 """
 
 import argparse
@@ -132,6 +131,44 @@ def one_step_lookahead(
         chosen = followed.view(maps, num_actions, steps)[torch.arange(maps), actions[:, t]]
         actions[:, trial_steps:] = planner_actions[:, trial_steps:] = chosen[:, trial_steps:]
     return Lookahead(actions, planner_actions, planner_coverage, coverage, trial_auc)
+
+
+_ACTIONS_FIELDS = {
+    "maps": list,
+    "start_seed": int,
+    "planner": str,
+    "trial_steps": int,
+    "actions": torch.Tensor,
+    "planner_actions": torch.Tensor,
+    "trial_auc": torch.Tensor,
+}
+
+
+def read_actions(path: str | Path) -> dict:
+    """An ``--actions`` file: ``maps`` (names, ``E``), ``start_seed``, ``planner``,
+    ``trial_steps`` (``N``), ``actions`` and ``planner_actions`` (``[E, T]``, stored int8,
+    returned int64) and ``trial_auc`` (``[E, N, A]`` float32, NaN for masked actions).
+
+    Raises:
+        ValueError: the file is not one, naming what is missing or malformed.
+    """
+    try:
+        labels = torch.load(path, weights_only=True)
+    except Exception as err:
+        raise ValueError(f"{path}: not a lookahead --actions file ({err})") from None
+    if not isinstance(labels, dict):
+        raise ValueError(f"{path}: not a lookahead --actions file (a {type(labels).__name__})")
+    for key, kind in _ACTIONS_FIELDS.items():
+        if not isinstance(labels.get(key), kind):
+            raise ValueError(f"{path}: {key!r} is missing or not a {kind.__name__}")
+    shape = (len(labels["maps"]), labels["actions"].shape[-1])
+    for key in ("actions", "planner_actions"):
+        if tuple(labels[key].shape) != shape:
+            raise ValueError(f"{path}: {key} must be [maps, steps] = {list(shape)}")
+        labels[key] = labels[key].to(torch.int64)
+    if labels["trial_auc"].shape[:2] != (shape[0], labels["trial_steps"]):
+        raise ValueError(f"{path}: trial_auc must be [maps, trial_steps, actions]")
+    return labels
 
 
 def main(argv: list[str] | None = None) -> dict:

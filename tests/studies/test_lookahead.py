@@ -4,17 +4,24 @@ import json
 
 import pytest
 import torch
-from test_strong_planners import PARAMS, houses
 
-from explore.agents.demonstrations import read_lookahead_actions
 from explore.baselines import NearestFrontierPlanner
 from explore.contract import ACTION_MASK_KEY, COVERAGE_KEY
 from explore.envs import GridExplorerEnv
-from explore.evaluation.lookahead import main, one_step_lookahead
 from explore.evaluation.metrics import coverage_auc
 from explore.evaluation.protocol import run_episodes
+from explore.maps import MapSet, generate_floor_plan
+from explore.sim.params import SimParams
+from explore.studies.lookahead import main, one_step_lookahead, read_actions
 
+PARAMS = SimParams(coverage_threshold=None)
 STEPS = 24
+
+
+def houses(seeds: list[int]) -> MapSet:
+    """Small procedural houses of 3-4 rooms, one per seed."""
+    grids = [generate_floor_plan(s, 16.0, side_m=(7.0, 10.0), num_rooms=(3, 4)) for s in seeds]
+    return MapSet.from_grids(grids, [f"h{s}" for s in seeds], 1 / 16, 0.2)
 
 
 @pytest.fixture(scope="module")
@@ -94,7 +101,7 @@ def test_the_command_line_writes_its_figures(tmp_path):
     argv = ["--out", str(out), "--actions", str(actions), "--trial-steps", "4"]
     figures = main([*argv, "maps.num_maps=1", "steps=8"])
     assert json.loads(out.read_text()) == figures
-    labels = read_lookahead_actions(actions)
+    labels = read_actions(actions)
     assert labels["actions"].shape == (1, 8) and labels["trial_steps"] == 4
     assert labels["trial_auc"].shape == (1, 4, 3)
     assert labels["actions"].dtype == torch.int64  # stored as int8
@@ -107,3 +114,13 @@ def test_an_env_of_the_wrong_batch_is_refused():
     env = GridExplorerEnv(maps, batch_size=2, params=PARAMS, seed=0)
     with pytest.raises(ValueError, match="3 x 1 maps"):
         one_step_lookahead(NearestFrontierPlanner(PARAMS), env, torch.arange(1), 0, 4)
+
+
+def test_a_file_that_is_not_an_actions_file_is_refused_by_name(tmp_path):
+    path = tmp_path / "actions.pt"
+    torch.save([1, 2], path)
+    with pytest.raises(ValueError, match="not a lookahead --actions file"):
+        read_actions(path)
+    torch.save({"maps": ["a"], "start_seed": 0, "planner": "nearest_frontier"}, path)
+    with pytest.raises(ValueError, match="'trial_steps' is missing"):
+        read_actions(path)
