@@ -1,6 +1,5 @@
 # python train.py [group=option] [key=value ...]   (Hydra, version_base 1.3)
-# Defaults: Double DQN with proportional prioritized replay on procedural maps, CPU, ~11 min
-# on a 2-core machine (600k frames, 14k gradient steps).
+# Defaults: Double DQN with proportional prioritized replay on procedural maps, CPU.
 # Every setting, its default, its range and what it means: explore/config.py (TrainConfig and
 # one dataclass per group below); `python train.py --cfg job` prints the composed config.
 defaults:
@@ -18,6 +17,5 @@ hydra:
   run:                      # a resumed run continues in its own directory (explore.config.run_dir_of)
     dir: ${explore.run_dir:${resume},outputs/${now:%Y-%m-%d}/${now:%H-%M-%S}}
   callbacks:
-    check_config:           # every range, before the run directory is created
-      _target_: explore.config.CheckConfig
-      schema: train
+    check_config:           # every range and file, before the run directory is created
+      _target_: explore.training.CheckTrainConfig

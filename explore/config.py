@@ -30,7 +30,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from explore.baselines import make_baseline
 from explore.maps import SOURCES
-from explore.maps.houseexpo import GET_HOUSEEXPO, ID_LISTS
+from explore.maps.houseexpo import GET_HOUSEEXPO, ID_LISTS, read_ids
 from explore.pipeline import (
     HINT_PLANNERS,
     make_apf_reward,
@@ -220,9 +220,8 @@ class ModelConfig:
     channels: list[int] = ranged(low=1, default_factory=lambda: [16, 32, 32])
     """output channels of each conv layer"""
     kernels: list[int] = ranged(low=1, default_factory=lambda: [4, 4, 3])
-    """kernel side of each conv layer: a 4x4 / 4 first layer (non-overlapping patches), which
-    ended a 300k-frame run at held-out AUC 0.479 where Nature DQN's 8x8 / 4 ended at 0.380
-    (README, "Training"); configs/model/qnet_nature.yaml: [8, 4, 3]"""
+    """kernel side of each conv layer: the first, 4x4 at stride 4, sees non-overlapping
+    patches (configs/model/qnet_nature.yaml: Nature DQN's [8, 4, 3])"""
     strides: list[int] = ranged(low=1, default_factory=lambda: [4, 2, 1])
     """stride of each conv layer"""
     hidden: int = ranged(256, 1)
@@ -264,17 +263,13 @@ class LossConfig:
     """``configs/loss/``: ``DQNLoss(double_dqn=True, delay_value=True)`` and its target updates."""
 
     gamma: float = ranged(0.95, 0.0, 1.0, low_open=True)
-    """discount; 0.95 keeps returns (and the TD noise that scales with them) near 20 m^2, under
-    which greedy action gaps stay resolvable (0.99: returns near 50, see the README's "Learning
-    that holds")"""
+    """discount per step"""
     n_steps: int = ranged(1, 1)
     """n-step returns (MultiStep postproc) when > 1"""
     loss_function: str = one_of("l2", ("l1", "l2", "smooth_l1"))
     target_update: str = one_of("hard", ("hard", "soft"))
     hard_update_interval: int = ranged(100, 1)
-    """gradient steps between target copies (hard): 100 is one copy per 4,267 frames at 24
-    updates per 1,024 frames, so the values converge within about 150k frames (1000 left them
-    climbing after 500k)"""
+    """gradient steps between target copies (hard)"""
     soft_update_tau: float = ranged(0.005, 0.0, 1.0, low_open=True)
     """soft"""
     max_grad_norm: float = ranged(10.0, 0.0, low_open=True)
@@ -327,8 +322,7 @@ class PeriodicEvalConfig:
     env.eval_num_maps, which loads them: all 198 validation houses need both at 198)"""
     starts: int = ranged(1, 1)
     """start poses per held-out map (start seeds 0 .. starts - 1); the figures are means over
-    every episode. One start on 32 HouseExpo houses swings by 0.02-0.03 AUC (one standard
-    deviation) with the start poses alone (README, "How far one evaluation swings")"""
+    every episode"""
     steps: int = ranged(200, 200)
     """episode budget, no early termination (coverage_200 is read at step 200)"""
 
@@ -347,21 +341,6 @@ class CheckpointConfig:
 
 
 @dataclass
-class DemosConfig:
-    """DQfD's pre-training phase on demonstrations of the one-step lookahead over a planner
-    (:mod:`explore.agents.demonstrations`), before any frame is collected."""
-
-    lookahead_actions: list[str] = field(default_factory=list)
-    """``--actions`` files of ``python -m explore.evaluation.lookahead`` on training maps (the
-    held-out and the test houses are refused)"""
-    pretrain_updates: int = ranged(0, 0)
-    """gradient steps on the demonstrations alone (0: none): Double DQN's loss plus
-    loss.demo_weight times the margin loss on the lookahead's actions; a resume skips them"""
-    eval_interval_updates: int = ranged(1000, 1)
-    """a held-out evaluation (best.pt at a new best) every this many of them and after the last"""
-
-
-@dataclass
 class TrainConfig:
     """``configs/train.yaml``: Double DQN with proportional prioritized replay."""
 
@@ -375,8 +354,8 @@ class TrainConfig:
     seed: int = ranged(0, 0)
     threads: int = ranged(2, 1)
     """torch.set_num_threads"""
-    total_frames: int = ranged(600_000, 0)
-    """env steps collected (all robots); 0 with demos.pretrain_updates: pre-training only"""
+    total_frames: int = ranged(600_000, 1)
+    """env steps collected (all robots), rounded up to whole collector batches"""
     init_random_frames: int = ranged(10_240, 0)
     """no learning before; uniform random actions (eps_init with model.action_mask)"""
     updates_per_batch: int = ranged(24, 1)
@@ -384,10 +363,10 @@ class TrainConfig:
     exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
     eval: PeriodicEvalConfig = field(default_factory=PeriodicEvalConfig)
     checkpoint: CheckpointConfig = field(default_factory=CheckpointConfig)
-    demos: DemosConfig = field(default_factory=DemosConfig)
     resume: str | None = None
-    """path of a checkpoint to continue from; the run continues in that checkpoint's run
-    directory (``hydra.run.dir`` says otherwise)"""
+    """path of a checkpoint to continue from: the run continues with the config stored in it,
+    changed only by the settings named on this command line, in the checkpoint's run directory
+    (``hydra.run.dir`` says otherwise)"""
     init_from: str | None = None
     """a checkpoint, exported policy or shipped policy name whose online Q-network both networks
     of a new run start from (fine-tuning; its model and observation settings must match);
@@ -618,11 +597,36 @@ def _env_problems(env: DictConfig) -> list[str]:
     return problems
 
 
+TEST_SPLIT = "map_id_test"
+"""HouseExpo's official test split: for final evaluations (``eval.py``) only."""
+
+
+def _test_split_problems(cfg: DictConfig, id_keys: tuple[str, ...]) -> list[str]:
+    """One message per id list of ``id_keys`` (shipped names or files, read by content) that
+    holds houses of the official test split: a run never trains on them nor chooses its
+    ``best.pt`` on them."""
+    test = set(read_ids(TEST_SPLIT))
+    problems = []
+    for key in id_keys:
+        value = OmegaConf.select(cfg, key)
+        if value is None or (value not in ID_LISTS and not Path(value).is_file()):
+            continue  # _houseexpo_problems names it
+        if inside := [i for i in read_ids(value) if i in test]:
+            problems.append(
+                f"{key}={value!r} holds {len(inside)} houses of HouseExpo's official test split "
+                f"({TEST_SPLIT}, e.g. {inside[0]}): train and choose checkpoints on train-split "
+                "ids (map_id_train, small_medium_train_200); eval.py evaluates on the test split"
+            )
+    return problems
+
+
 def train_config_problems(cfg: DictConfig) -> list[str]:
-    """Every impossible value of a ``configs/train.yaml`` config, one message each."""
+    """Every impossible value of a ``configs/train.yaml`` config, one message each (the files
+    it names, ``resume`` and ``init_from``, are checked by :mod:`explore.training.checks`)."""
     problems = range_problems(cfg, TrainConfig) + _env_problems(cfg.env)
     if cfg.env.source == "houseexpo":
-        problems += _houseexpo_problems(cfg, ("env.id_file", "env.eval_id_file"))
+        ids = ("env.id_file", "env.eval_id_file")
+        problems += _houseexpo_problems(cfg, ids) + _test_split_problems(cfg, ids)
     if cfg.loss.demo_weight > 0 and not cfg.env.planner_hint.enabled:
         problems.append("loss.demo_weight > 0 needs env.planner_hint.enabled (its actions)")
     workers = 1 if cfg.collector.backend == "sync" else cfg.collector.num_workers
@@ -632,16 +636,7 @@ def train_config_problems(cfg: DictConfig) -> list[str]:
             f"collector.frames_per_batch={cfg.collector.frames_per_batch} must be a multiple of "
             f"env.num_envs x workers = {robots}"
         )
-    demos = cfg.demos
-    if demos.pretrain_updates > 0 and not demos.lookahead_actions:
-        problems.append("demos.pretrain_updates > 0 needs demos.lookahead_actions (their files)")
-    for path in demos.lookahead_actions:
-        if not Path(path).is_file():
-            problems.append(f"demos.lookahead_actions: no such file {path!r}")
-    if demos.pretrain_updates > 0 and cfg.loss.demo_weight <= 0:
-        problems.append("demos.pretrain_updates > 0 needs loss.demo_weight > 0 (the margin loss)")
-    pretraining_only = cfg.total_frames == 0 and demos.pretrain_updates > 0
-    if cfg.total_frames < cfg.collector.frames_per_batch and not pretraining_only:
+    if cfg.total_frames < cfg.collector.frames_per_batch:
         problems.append(
             f"total_frames={cfg.total_frames} is less than one batch "
             f"(collector.frames_per_batch={cfg.collector.frames_per_batch})"
@@ -656,15 +651,6 @@ def train_config_problems(cfg: DictConfig) -> list[str]:
             f"buffer.capacity={cfg.buffer.capacity} must be >= buffer.batch_size="
             f"{cfg.buffer.batch_size}"
         )
-    if cfg.resume is not None and not Path(cfg.resume).is_file():
-        problems.append(f"resume={cfg.resume!r}: no such checkpoint file")
-    if cfg.init_from is not None:
-        from explore.policies import resolve_policy  # imports the pipeline, which imports this
-
-        try:
-            resolve_policy(cfg.init_from)
-        except FileNotFoundError as error:
-            problems.append(f"init_from={cfg.init_from!r}: {error}")
     return problems
 
 
@@ -774,6 +760,7 @@ def upgrade_config(stored: Mapping[str, Any]) -> DictConfig:
         ConfigError: ``stored`` holds a key the schema does not know or a value of the wrong
             type.
     """
+    stored = {k: v for k, v in stored.items() if k != "demos"}  # a group older runs stored
     try:
         return OmegaConf.merge(OmegaConf.structured(TrainConfig), IMPLICIT_BEFORE, stored)
     except OmegaConfBaseException as error:

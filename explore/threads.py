@@ -1,11 +1,10 @@
 """The entry points' thread setting: torch's threads, which the numba kernels share.
 
 ``threads=`` (``--threads``) sets ``torch.set_num_threads``, and every numba kernel splits its
-robots among that many threads too (:func:`explore.sim.kernels.over_rows`). On a quiet 2-core
-machine two threads are 1.2-1.6x faster than one; beside another busy process they gain
-nothing and the hinted env loses about 10% (README, "Benchmarks"). :func:`use_threads` sets
-the number, logs it with ``OMP_WAIT_POLICY``, and warns when the load average shows other work
-on the cores it would use.
+robots among that many threads too (:func:`explore.sim.kernels.over_rows`). Beside another
+busy process, more threads than the free cores gain nothing. :func:`use_threads` sets the
+number, logs it with ``OMP_WAIT_POLICY``, and warns when other work holds the cores it would
+use (:func:`busy_warning`).
 """
 
 import logging
@@ -15,10 +14,10 @@ import torch
 
 logger = logging.getLogger(__name__)
 
-#: load above the free cores that counts as another busy process: one process busy for the
-#: whole minute adds about 1; a job that ended seconds ago, or this process's own start-up,
-#: leaves less
-BUSY_MARGIN = 0.8
+#: load beyond the free cores that counts as other work on ours: a process busy for the whole
+#: last minute adds about 1 to the load average; short jobs, or one that ended seconds ago,
+#: add less and are no reason to run fewer threads
+BUSY_MARGIN = 1.0
 
 
 def load_average() -> float | None:
@@ -30,24 +29,41 @@ def load_average() -> float | None:
         return None
 
 
+def own_load() -> float:
+    """This process's own share of the last minute's load average at start-up: the CPU time
+    it has used so far (all its threads, within its first minute) over a minute."""
+    times = os.times()
+    return (times.user + times.system) / 60
+
+
+def busy_warning(threads: int, cores: int, load: float | None, own: float) -> str | None:
+    """The warning to give when ``threads`` threads on ``cores`` cores would share them with
+    other work, else None. Other work is the ``load`` average less this process's ``own``
+    share; it holds our cores when it exceeds the ``cores - threads`` cores we leave free by
+    :data:`BUSY_MARGIN` (one process busy the whole minute). One thread is never warned about
+    (there is nothing fewer to suggest)."""
+    if threads <= 1 or load is None:
+        return None
+    others = max(load - own, 0.0)
+    if others < cores - threads + BUSY_MARGIN:
+        return None
+    fewer = max(1, min(threads - 1, cores - round(others)))
+    return (
+        f"other work holds the cores: the last minute's load average is {load:.1f} on {cores} "
+        f"cores ({others:.1f} of it not this process), so {threads} threads are likely slower "
+        f"than threads={fewer}"
+    )
+
+
 def use_threads(threads: int) -> None:
-    """Set torch's (and so the kernels') thread count to ``threads`` and log it; warn when the
-    last minute's load average exceeds the ``cores - threads`` cores left free by at least
-    :data:`BUSY_MARGIN` (about one process busy the whole minute on a core it would use), since
-    then fewer threads are likely faster."""
+    """Set torch's (and so the kernels') thread count to ``threads``, log it, and log
+    :func:`busy_warning` when there is one."""
     torch.set_num_threads(threads)
     logger.info(
         "torch threads %d (threads=), OMP_WAIT_POLICY=%s",
         torch.get_num_threads(),
         os.environ.get("OMP_WAIT_POLICY"),
     )
-    cores, load = os.cpu_count() or 1, load_average()
-    if threads > 1 and load is not None and load >= cores - threads + BUSY_MARGIN:
-        logger.warning(
-            "the last minute's load average is %.1f on %d cores: other work is running, and %d "
-            "threads are likely slower beside it than threads=%d",
-            load,
-            cores,
-            threads,
-            max(1, cores - round(load)),
-        )
+    warning = busy_warning(threads, os.cpu_count() or 1, load_average(), own_load())
+    if warning is not None:
+        logger.warning(warning)

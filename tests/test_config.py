@@ -74,8 +74,6 @@ def test_a_misspelt_key_or_a_wrong_type_fails_at_compose_time(override):
         ("env.planner_hint.min_cluster_cells=0", "env.planner_hint: block and min_cluster_cells"),
         ("env.apf.xi=0", "env.apf: "),
         ("env.frontier_field.progress_coef=1", "progress_coef > 0 needs env.frontier_field"),
-        ("resume=/nonexistent/last.pt", "resume='/nonexistent/last.pt': no such checkpoint"),
-        ("init_from=dqn_mars", "init_from='dqn_mars': policy 'dqn_mars' is neither a shipped"),
     ],
 )
 def test_each_impossible_value_gets_its_own_message(override, message):
@@ -150,9 +148,6 @@ def test_an_old_policys_config_upgrades_keeping_every_value():
     assert new.keys() - leaves(stored).keys() == {
         "checkpoint.interval_minutes",
         "checkpoint.save_replay",
-        "demos.eval_interval_updates",
-        "demos.lookahead_actions",
-        "demos.pretrain_updates",
         "env.kernel",
         "env.planner_hint.planner",
         "eval.starts",
@@ -173,8 +168,6 @@ def test_the_shipped_policys_config_is_complete_and_in_range():
     new = leaves(OmegaConf.to_container(upgraded))
     assert leaves(stored).items() <= new.items()
     added_since = {"init_from", "optim.lr_end", "optim.lr_annealing_frames", "eval.starts"}
-    added_since |= {f"demos.{k}" for k in ("lookahead_actions", "pretrain_updates")}
-    added_since.add("demos.eval_interval_updates")
     assert new.keys() - leaves(stored).keys() <= added_since  # added after it was trained
     assert range_problems(upgraded, TrainConfig) == []
     # a config from before those settings gets what its run had: no init, a constant rate

@@ -6,9 +6,8 @@ import math
 
 import pytest
 import torch
-from test_demonstrations import setting  # noqa: F401  (the fixture)
+from test_lookahead_demonstrations import setting  # noqa: F401  (the fixture)
 
-from explore.agents.demonstrations import record_demonstrations
 from explore.contract import PLANNER_ACTION_KEY
 from explore.evaluation.departure_values import (
     action_gaps,
@@ -20,6 +19,7 @@ from explore.evaluation.departure_values import (
 )
 from explore.pipeline import make_env
 from explore.policies import load_policy
+from explore.studies.demonstrations import record_demonstrations
 
 TRIALS = 6  # the fixture's lookahead tries departures at its first 6 steps
 

@@ -9,20 +9,19 @@ from hydra import compose, initialize_config_dir
 
 from explore.evaluation.runner import run_evaluation
 from explore.pipeline import make_env, make_maps
+from explore.training.learner import make_learner, save_learner
 
 CONFIGS = str(Path(__file__).resolve().parents[1] / "configs")
 
 
 def write_checkpoint(path: Path) -> Path:
     """An untrained Q-network saved by train.py's own checkpoint writer."""
-    from train import checkpoint, make_learner
-
     overrides = ["env.num_maps=2", "env.num_envs=2", f"checkpoint.dir={path.parent}"]
     with initialize_config_dir(config_dir=CONFIGS, version_base="1.3"):
         cfg = compose(config_name="train", overrides=overrides)
     torch.manual_seed(0)
     learner = make_learner(cfg, make_env(cfg.env, make_maps(cfg.env)))
-    return checkpoint(learner, cfg, path.name)
+    return save_learner(learner, cfg, path.name)
 
 
 def tiny_eval(tmp_path: Path, name: str, policies: list[str], *extra: str) -> dict:

@@ -6,13 +6,13 @@ import pytest
 import torch
 from test_strong_planners import PARAMS, houses
 
-from explore.agents.demonstrations import read_lookahead_actions
 from explore.baselines import NearestFrontierPlanner
 from explore.contract import ACTION_MASK_KEY, COVERAGE_KEY
 from explore.envs import GridExplorerEnv
 from explore.evaluation.lookahead import main, one_step_lookahead
 from explore.evaluation.metrics import coverage_auc
 from explore.evaluation.protocol import run_episodes
+from explore.studies.demonstrations import read_lookahead_actions
 
 STEPS = 24
 

@@ -1,7 +1,6 @@
 """The training pipeline: compact replay, checkpoints, a run that resumes (the config's checks:
 tests/test_config.py)."""
 
-import logging
 import os
 import shlex
 import signal
@@ -34,6 +33,11 @@ from explore.contract import OBSERVATION_KEY
 from explore.evaluation.metrics import coverage_auc
 from explore.evaluation.protocol import run_episodes
 from explore.pipeline import make_env, make_maps, observation_levels, planner_hint_channel
+from explore.training import resumed_config, train
+from explore.training.learner import make_learner, save_learner
+from explore.training.periodic_eval import evaluate, make_eval_env
+from explore.training.resume import resume_command
+from explore.training.schedule import Schedule
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -114,8 +118,6 @@ def _policy_file(tmp_path, cfg):
 
 
 def test_init_from_starts_both_networks_from_the_policy_and_nothing_else(tmp_path):
-    from train import make_learner
-
     path, weights, env = _policy_file(tmp_path, smoke_config())
     learner = make_learner(smoke_config(f"init_from={path}"), env)
     assert all(torch.equal(v, weights[k]) for k, v in learner.actor.state_dict().items())
@@ -128,8 +130,6 @@ def test_init_from_starts_both_networks_from_the_policy_and_nothing_else(tmp_pat
 
 
 def test_init_from_a_policy_of_another_network_names_the_mismatch(tmp_path):
-    from train import make_learner
-
     path, _, env = _policy_file(tmp_path, smoke_config())
     with pytest.raises(CheckpointError, match=r"init_from: .* model"):
         make_learner(smoke_config(f"init_from={path}", "model.hidden=64"), env)
@@ -149,25 +149,7 @@ def test_failed_checkpoint_write_keeps_the_previous_one(tmp_path, monkeypatch):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.pt"]
 
 
-def _run_train(cfg, run_dir, arguments=()):
-    from train import train
-
-    return train(cfg, run_dir, arguments)
-
-
-def test_the_resume_command_repeats_the_runs_arguments_and_names_the_checkpoint():
-    from train import resume_command, run_arguments
-
-    arguments = run_arguments("hinted", ["seed=3", "resume=old/last.pt", "eval.ids=[a, b]"])
-    assert arguments == ("--config-name", "hinted", "seed=3", "eval.ids=[a, b]")
-    command = resume_command(arguments, "runs/x/last.pt")
-    assert shlex.split(command) == ["python", "train.py", *arguments, "resume=runs/x/last.pt"]
-    assert run_arguments("train", ["env=houseexpo"]) == ("env=houseexpo",)  # the default name
-
-
 def test_the_periodic_evaluation_averages_every_start_pose(tmp_path):
-    from train import evaluate, make_eval_env, make_learner
-
     cfg = smoke_config(f"checkpoint.dir={tmp_path}", "eval.starts=2")
     env = make_eval_env(cfg)
     learner = make_learner(cfg, make_env(cfg.env, make_maps(cfg.env), seed=0))
@@ -182,38 +164,67 @@ def test_the_periodic_evaluation_averages_every_start_pose(tmp_path):
     assert learner.best_auc == figures["eval/coverage_auc"] and (tmp_path / "best.pt").is_file()
 
 
+def resumed_smoke_config(*overrides: str):
+    """What ``train.py --config-name smoke OVERRIDES`` trains with (a resume: its checkpoint's
+    config, changed by ``overrides``)."""
+    return resumed_config(smoke_config(*overrides), overrides)[0]
+
+
 @pytest.mark.slow
-def test_smoke_training_runs_then_resumes_from_its_checkpoint(tmp_path, caplog):
+def test_smoke_training_runs_then_resumes_from_its_checkpoint(tmp_path):
     # the learning rate anneals from 2.5e-4 to 1e-5 over 4096 frames, across the resume
-    annealed = ["optim.lr_end=1e-5", "optim.lr_annealing_frames=4096"]
-    first = (f"checkpoint.dir={tmp_path}", *annealed)
+    first = (f"checkpoint.dir={tmp_path}", "optim.lr_end=1e-5", "optim.lr_annealing_frames=4096")
     cfg = smoke_config(*first)
-    figures = _run_train(cfg, tmp_path, ("--config-name", "smoke", *first))
+    figures = train(cfg, tmp_path)
     assert 0.0 < figures["eval/coverage_200"] <= 1.0
     assert figures["train/lr"] == pytest.approx(2.5e-4 - (2.5e-4 - 1e-5) * 2048 / 4096)
     state = torch.load(tmp_path / "last.pt", weights_only=True)
     assert state["frames"] == cfg.total_frames and state["updates"] > 0
-    resumed = smoke_config(
-        f"checkpoint.dir={tmp_path}",
-        f"resume={tmp_path / 'last.pt'}",
-        "total_frames=2560",
-        "loss.n_steps=3",  # a checkpoint does not fix the return horizon
-        *annealed,
-    )
-    with caplog.at_level(logging.WARNING, logger="train"):
-        figures = _run_train(resumed, tmp_path)
-    # the settings changed at the resume are named, the invocation's own ones are not
-    (warning,) = [r.getMessage() for r in caplog.records if r.getMessage().startswith("resume:")]
-    assert "2 setting(s) differ" in warning
-    assert "total_frames: checkpoint 2048, now 2560" in warning and "loss.n_steps" in warning
-    # and it says how the run was started, to continue it as it was
-    run_as_it_was = f"run: python train.py --config-name smoke {' '.join(first)} resume="
-    assert run_as_it_was in warning
+    # the resume names neither the annealing nor the checkpoint folder: the checkpoint has them
+    resumed = resumed_smoke_config(f"resume={tmp_path / 'last.pt'}", "total_frames=2560")
+    train(resumed, tmp_path)
     state = torch.load(tmp_path / "last.pt", weights_only=True)
     assert state["frames"] == 2560
     assert state["optimizer"]["param_groups"][0]["lr"] == pytest.approx(
         2.5e-4 - (2.5e-4 - 1e-5) * 2560 / 4096
     )
+
+
+def _stored_run(tmp_path, *overrides: str) -> Path:
+    """A training checkpoint of an untrained smoke run with ``overrides``, at
+    ``<tmp_path>/run/checkpoints/last.pt``."""
+    folder = tmp_path / "run" / "checkpoints"
+    cfg = smoke_config(f"checkpoint.dir={folder}", *overrides)
+    learner = make_learner(cfg, make_env(cfg.env, make_maps(cfg.env), seed=0))
+    return save_learner(learner, cfg, "last.pt")
+
+
+def test_a_resume_continues_the_run_as_configured_and_names_what_it_changes(tmp_path):
+    path = _stored_run(tmp_path, "env.num_envs=4", "total_frames=4096", "seed=3")
+    run, changed = resumed_config(smoke_config(f"resume={path}"), [f"resume={path}"])
+    assert (run.env.num_envs, run.total_frames, run.seed) == (4, 4096, 3)
+    assert changed == [] and run.resume == str(path)
+    assert run.checkpoint.dir == str(path.parent)  # it writes next to what it continues
+    overrides = [f"resume={path}", "total_frames=8192", "updates_per_batch=3"]
+    run, changed = resumed_config(smoke_config(*overrides), overrides)
+    assert (run.env.num_envs, run.total_frames, run.updates_per_batch) == (4, 8192, 3)
+    assert changed == [
+        "total_frames: checkpoint 4096, now 8192",
+        "updates_per_batch: checkpoint 2, now 3",
+    ]
+    # a group named on the command line replaces the checkpoint's group
+    overrides = [f"resume={path}", "model=qnet_small"]
+    run, changed = resumed_config(smoke_config(*overrides), overrides)
+    assert run.model.hidden == 128 and run.env.num_envs == 4
+    assert "model.hidden: checkpoint 256, now 128" in changed
+
+
+def test_the_resume_command_continues_from_the_checkpoint_alone():
+    assert shlex.split(resume_command("runs/x y/last.pt")) == [
+        "python",
+        "train.py",
+        "resume=runs/x y/last.pt",
+    ]
 
 
 @pytest.mark.slow
@@ -240,10 +251,7 @@ def test_a_run_killed_with_sigkill_resumes_losing_at_most_one_interval(tmp_path)
     process.wait()
     frames = torch.load(checkpoint, weights_only=True)["frames"]
     assert frames >= 1024
-    resumed = smoke_config(
-        f"checkpoint.dir={tmp_path}", f"resume={checkpoint}", f"total_frames={frames + 512}"
-    )
-    _run_train(resumed, tmp_path)
+    train(resumed_smoke_config(f"resume={checkpoint}", f"total_frames={frames + 512}"), tmp_path)
     assert torch.load(checkpoint, weights_only=True)["frames"] == frames + 512
 
 
@@ -296,18 +304,19 @@ def test_sigint_finishes_the_batch_writes_last_pt_and_resumes_in_the_same_direct
     output, _ = process.communicate(timeout=240)
     assert process.returncode == 130, output
     last = run / "checkpoints" / "last.pt"
-    # the resume command repeats the run's config name and overrides (the run directory
-    # follows from the checkpoint's)
-    started_as = "--config-name smoke total_frames=100000 checkpoint.interval_frames=100000"
-    assert f"resume with: python train.py {started_as} resume={last}\n" in output
+    # the checkpoint alone continues the run (its directory follows from the checkpoint's)
+    assert f"resume with: python train.py resume={last}\n" in output
     assert f"resume={last}" in (run / "train.log").read_text()  # the log holds what was printed
     frames = read_checkpoint(last)["frames"]
     assert 0 < frames < 100000
     assert log.read_text().splitlines()[0] == "frames,train/epsilon"  # a CSV header
-    # resuming writes into the run's own directory, not a new one
+    # resuming writes into the run's own directory, not a new one, and names what it changes
     resumed = _start_smoke_run(f"resume={last}", f"total_frames={frames + 256}")
     output, _ = resumed.communicate(timeout=240)
     assert resumed.returncode == 0, output
+    changed = f"changed on this command line: total_frames: checkpoint 100000, now {frames + 256}"
+    assert changed in output
+    assert "evaluate it with: python eval.py 'policies=[" in output
     assert read_checkpoint(last)["frames"] == frames + 256
     rows = log.read_text().splitlines()
     assert rows[0] == "frames,train/epsilon" and rows.count(rows[0]) == 1
@@ -339,8 +348,6 @@ def test_the_planner_hint_channel_is_rebuilt_not_stored():
 
 
 def test_last_pt_is_due_by_frames_or_by_wall_time():
-    from train import Schedule
-
     cfg = smoke_config("checkpoint.interval_frames=1024", "checkpoint.interval_minutes=10")
     schedule = Schedule(cfg, frames=0)
     assert not schedule.checkpoint_due(512)
@@ -354,14 +361,12 @@ def test_last_pt_is_due_by_frames_or_by_wall_time():
 def test_save_replay_lets_a_resumed_run_keep_its_buffer(tmp_path):
     ckpt = tmp_path / "run" / "checkpoints"  # not there yet, as in a fresh run's directory
     cfg = smoke_config(f"checkpoint.dir={ckpt}", "checkpoint.save_replay=true")
-    _run_train(cfg, tmp_path)
-    resumed = smoke_config(
-        f"checkpoint.dir={ckpt}",
-        "checkpoint.save_replay=true",
-        f"resume={ckpt / 'last.pt'}",
-        f"total_frames={cfg.total_frames + 256}",
+    train(cfg, tmp_path)
+    resumed = resumed_smoke_config(
+        f"resume={ckpt / 'last.pt'}", f"total_frames={cfg.total_frames + 256}"
     )
-    _run_train(resumed, tmp_path)
+    assert resumed.checkpoint.save_replay  # the run's own setting
+    train(resumed, tmp_path)
     buffer = make_buffer(cfg.buffer, (5, 64, 64), 4, levels=(3, 3, 3, 3, 6))
     assert load_replay(buffer, ckpt / REPLAY_DIR)
     assert len(buffer) == cfg.total_frames + 256  # the first run's transitions, then 256 more

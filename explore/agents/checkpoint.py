@@ -5,9 +5,9 @@ Two kinds of file, both plain dicts of tensors and config data:
 * a **training checkpoint** (``train.py``'s ``last.pt`` / ``best.pt``) holds the loss module
   (online and target Q-networks), the optimiser, the exploration module (its epsilon), the
   counters (frames, updates), the best held-out AUC so far (the one ``best.pt`` was saved at),
-  the RNG states, the run's config, whose :data:`SHAPE_KEYS` must match a run that resumes
-  from it, and its ``train.py`` arguments (config name and overrides, for the resume command
-  it prints). The robots' ongoing episodes are not saved, and the replay buffer only with
+  the RNG states, and the run's config: a run that resumes from it continues with that config
+  (:func:`explore.training.resume.resumed_config`), whose :data:`SHAPE_KEYS` the command line
+  may not change. The robots' ongoing episodes are not saved, and the replay buffer only with
   ``checkpoint.save_replay`` (:func:`save_replay`, beside ``last.pt``): a resumed run starts
   fresh episodes and otherwise refills the buffer (with the restored policy) before it takes
   gradient steps again;
@@ -98,10 +98,10 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
             f"{path} is not a checkpoint or policy file: torch cannot read it "
             f"({type(error).__name__})"
         ) from None
-    except RuntimeError as error:  # torch's zip reader: a truncated or corrupted archive
+    except RuntimeError:  # torch's zip reader: a truncated or corrupted archive
         raise CheckpointError(
-            f"{path} is truncated or corrupted: torch cannot read its archive "
-            f"({str(error).splitlines()[0][:120]})"
+            f"{path} is truncated or corrupted: torch cannot read its archive (a run writes "
+            "its checkpoints atomically, so the file was cut or changed after it was written)"
         ) from None
     if not isinstance(state, dict) or "config" not in state:
         raise CheckpointError(
@@ -142,14 +142,14 @@ def online_weights(state: dict[str, Any], path: str | Path) -> dict[str, torch.T
     return weights
 
 
-#: settings that name the files or the machine of one invocation, not the run itself
-_INVOCATION_KEYS = frozenset({"resume", "init_from", "threads"})
+#: settings that name the files of one invocation, not the run itself
+_INVOCATION_KEYS = frozenset({"resume", "init_from", "checkpoint.dir"})
 
 
 def config_differences(state: dict[str, Any], cfg: DictConfig) -> list[str]:
     """Every setting where the config saved in a :func:`read_checkpoint` result and ``cfg``
-    differ, as ``"key: checkpoint X, now Y"`` (dotted keys, sorted), leaving out the settings
-    of one invocation (``resume``, ``init_from``, ``threads``)."""
+    differ, as ``"key: checkpoint X, now Y"`` (dotted keys, sorted), leaving out the files of
+    one invocation (``resume``, ``init_from``, ``checkpoint.dir``)."""
 
     def leaves(node: Any, prefix: str = "") -> dict[str, Any]:
         if not isinstance(node, dict):
@@ -164,7 +164,7 @@ def config_differences(state: dict[str, Any], cfg: DictConfig) -> list[str]:
     return [
         f"{key}: checkpoint {stored.get(key)!r}, now {current.get(key)!r}"
         for key in sorted(stored.keys() | current.keys())
-        if key.split(".")[0] not in _INVOCATION_KEYS and stored.get(key) != current.get(key)
+        if key not in _INVOCATION_KEYS and stored.get(key) != current.get(key)
     ]
 
 
@@ -181,20 +181,32 @@ def _check_shapes(state: dict[str, Any], cfg: DictConfig, path: str | Path, use:
         raise CheckpointError(f"{use}: {path} does not match the config: " + "; ".join(mismatched))
 
 
+def read_training_checkpoint(path: str | Path) -> dict[str, Any]:
+    """:func:`read_checkpoint` a training checkpoint (``last.pt`` / ``best.pt``), refusing an
+    exported policy.
+
+    Raises:
+        FileNotFoundError: no file at ``path``.
+        CheckpointError: not a training checkpoint.
+    """
+    state = read_checkpoint(path)
+    if is_exported_policy(state):
+        raise CheckpointError(
+            f"{path} is an exported policy (weights only); resume from a train.py "
+            f"checkpoint (checkpoints/last.pt)"
+        )
+    return state
+
+
 def load_checkpoint(path: str | Path, cfg: DictConfig) -> dict[str, Any]:
-    """:func:`read_checkpoint` a training checkpoint to resume the run of ``cfg`` from.
+    """:func:`read_training_checkpoint` to resume the run of ``cfg`` from.
 
     Raises:
         FileNotFoundError: no file at ``path``.
         CheckpointError: not a training checkpoint, or made with a different network or
             observation shape (each mismatched entry named).
     """
-    state = read_checkpoint(path)
-    if is_exported_policy(state):
-        raise CheckpointError(
-            f"resume: {path} is an exported policy (weights only); resume from a train.py "
-            f"checkpoint (checkpoints/last.pt)"
-        )
+    state = read_training_checkpoint(path)
     _check_shapes(state, cfg, path, "resume")
     return state
 

@@ -44,7 +44,7 @@ from torchrl.data import LazyTensorStorage
 from torchrl.envs.transforms import Transform
 
 from explore.agents.packing import digits_per_byte, pack_levels, packed_size, unpack_levels
-from explore.contract import DEMO_ACTION_KEY, OBSERVATION_KEY, PLANNER_ACTION_KEY
+from explore.contract import OBSERVATION_KEY, PLANNER_ACTION_KEY
 from explore.sim.kernels import check_kernel, numba_serves, over_rows
 
 _KEPT = (
@@ -52,7 +52,6 @@ _KEPT = (
     "action_mask",  # Double DQN's next action respects the mask
     PLANNER_ACTION_KEY,  # the demonstration of the margin loss (PlannerHintTransform)
     ("next", PLANNER_ACTION_KEY),  # rebuilds the next observation's hint channel
-    DEMO_ACTION_KEY,  # a demonstration's action, where one is stored (demonstrations.py)
     ("next", "action_mask"),
     "steps_to_next_obs",  # n-step returns (torchrl.data.postprocs.MultiStep)
     ("next", "reward"),

@@ -11,7 +11,7 @@ depart only where it pays; the lookahead reads it from the map.
 
 This tool asks how much of it the belief shows. It replays the files in the training env of a
 ``train.py`` config (default ``--config-name hinted``: the shipped policy's observation,
-:func:`~explore.agents.demonstrations.training_demonstrations`) and regresses a hinted
+:func:`~explore.studies.demonstrations.training_demonstrations`) and regresses a hinted
 Q-network's action gaps ``q(s, a) - q(s, planner)`` onto ``scale * A(s, a)`` (Huber loss),
 starting from a policy's weights, on the houses of all folds but one. On the houses of the
 fold left out it departs wherever a predicted gap exceeds a threshold ``tau`` and sums the true
@@ -30,14 +30,13 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 from hydra import compose, initialize_config_dir
-from omegaconf import OmegaConf
 from tensordict import TensorDictBase
 from tqdm import tqdm
 
 import explore.config  # noqa: F401  (registers the config schemas)
-from explore.agents.demonstrations import read_lookahead_actions, training_demonstrations
 from explore.contract import MAP_INDEX_KEY, OBSERVATION_KEY, PLANNER_ACTION_KEY
 from explore.policies import load_policy
+from explore.studies.demonstrations import read_lookahead_actions, training_demonstrations
 from explore.threads import use_threads
 
 #: thresholds on the predicted gap (in units of ``scale`` x AUC) at which departures are counted
@@ -57,7 +56,7 @@ def trial_values(labels: dict) -> torch.Tensor:
 
 
 def trial_states(transitions: TensorDictBase, labels: dict) -> TensorDictBase:
-    """The recorded ``transitions`` (:func:`~explore.agents.demonstrations.record_demonstrations`
+    """The recorded ``transitions`` (:func:`~explore.studies.demonstrations.record_demonstrations`
     of ``labels``) at the lookahead's trial steps, each with ``advantage`` ``[N, A]``:
     ``trial_auc[map, step, a] - trial_auc[map, step, planner's action]`` (NaN where the action
     mask ruled ``a`` out).
@@ -235,9 +234,8 @@ def main(argv: list[str] | None = None) -> dict:
     parts, houses, offset = [], [], 0
     for path in files:
         labels = read_lookahead_actions(path)
-        one = OmegaConf.merge(cfg, {"demos": {"lookahead_actions": [str(path)]}})
         trials = trial_values(labels).shape[1]  # before the replay: fail early
-        transitions = training_demonstrations(one, seed=cfg.seed, steps=trials)
+        transitions = training_demonstrations(cfg, [path], seed=cfg.seed, steps=trials)
         states = trial_states(transitions, labels)
         parts.append(states)
         houses.append(states.get(MAP_INDEX_KEY).reshape(-1) + offset)

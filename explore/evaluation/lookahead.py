@@ -16,7 +16,7 @@ Each trial replays the history from the episode's start (the env has no state co
 episode of ``T`` steps costs ``T`` batched episodes over ``3 x maps`` rows; ``--trial-steps N``
 tries departures at the first ``N`` steps only (``N`` batched episodes), where most of those that
 pay lie. ``--actions`` saves every map's actions, the demonstrations of
-:mod:`explore.agents.demonstrations`, and every trial's value (``trial_auc``: the AUC each
+:mod:`explore.studies.demonstrations`, and every trial's value (``trial_auc``: the AUC each
 action leads to at each trial step, the planner's exact ``Q(s, a)`` on that map).
 """
 

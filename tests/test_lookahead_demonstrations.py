@@ -1,4 +1,4 @@
-"""The lookahead's actions as demonstrations: replayed in the training env, kept by the buffer."""
+"""The lookahead's actions as demonstrations: replayed in the training env, from its starts."""
 
 from pathlib import Path
 
@@ -6,25 +6,16 @@ import pytest
 import torch
 from hydra import compose, initialize_config_dir
 
-from explore.agents.demonstrations import (
-    read_lookahead_actions,
-    record_demonstrations,
-    training_demonstrations,
-)
-from explore.agents.dqn import make_buffer
 from explore.baselines import make_baseline
-from explore.config import ConfigError, validate_train_config
 from explore.contract import COVERAGE_KEY, DEMO_ACTION_KEY, PLANNER_ACTION_KEY
 from explore.envs import GridExplorerEnv
 from explore.evaluation.lookahead import one_step_lookahead
 from explore.maps.houseexpo import read_ids
-from explore.pipeline import (
-    eval_env_config,
-    make_env,
-    make_maps,
-    observation_levels,
-    planner_hint_channel,
-    sim_params,
+from explore.pipeline import eval_env_config, make_env, make_maps, sim_params
+from explore.studies.demonstrations import (
+    read_lookahead_actions,
+    record_demonstrations,
+    training_demonstrations,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -73,25 +64,6 @@ def test_they_replay_the_lookahead_in_the_training_env(setting):
     assert result.departures.any() and not result.departures[:, 6:].any()
 
 
-def test_the_replay_buffer_keeps_their_actions(setting):
-    cfg, maps, labels, _ = setting
-    env = make_env(cfg.env, maps, num_envs=len(maps))
-    demos = record_demonstrations(env, labels)
-    shape = tuple(env.observation_spec["observation"].shape[-3:])
-    buffer = make_buffer(
-        cfg.buffer,
-        shape,
-        cfg.env.frames,
-        hint_channel=planner_hint_channel(cfg.env),
-        levels=observation_levels(env),
-    )
-    buffer.extend(demos)
-    sample = buffer.sample(len(demos))
-    index = sample["index"]
-    assert torch.equal(sample[DEMO_ACTION_KEY], demos[DEMO_ACTION_KEY][index])
-    assert torch.equal(sample["observation"], demos["observation"][index])
-
-
 def test_labels_of_another_planner_or_maps_are_refused(setting):
     cfg, maps, labels, _ = setting
     env = make_env(cfg.env, maps, num_envs=len(maps))
@@ -122,70 +94,13 @@ def test_a_malformed_actions_file_is_refused(setting, tmp_path):
     assert read_lookahead_actions(path)["maps"] == labels["maps"]
 
 
-def _pretraining_config(tmp_path, labels, *overrides):
+def test_demonstrations_of_held_out_or_test_houses_are_refused(setting, tmp_path):
+    cfg, _, labels, _ = setting
     path = tmp_path / "labels.pt"
-    torch.save(labels, path)
-    with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
-        return compose(
-            config_name="smoke",
-            overrides=[
-                f"checkpoint.dir={tmp_path}",
-                "env.num_maps=2",
-                "env.planner_hint.enabled=true",
-                "env.planner_hint.planner=nearest_frontier",
-                "env.frontier_field.enabled=true",
-                "model.action_mask=true",
-                "loss.demo_weight=1.0",
-                f"demos.lookahead_actions=[{path}]",
-                *overrides,
-            ],
-        )
-
-
-def test_pre_training_alone_learns_from_them_and_checkpoints(setting, tmp_path):
-    from train import train
-
-    _, _, labels, _ = setting
-    cfg = _pretraining_config(
-        tmp_path,
-        labels,
-        "total_frames=0",
-        "demos.pretrain_updates=6",
-        "demos.eval_interval_updates=4",
-    )
-    validate_train_config(cfg)
-    figures = train(cfg, tmp_path)
-    state = torch.load(tmp_path / "last.pt", weights_only=True)
-    assert state["updates"] == 6 and state["frames"] == 0
-    assert (tmp_path / "best.pt").is_file()
-    assert 0.0 < figures["pretrain/coverage_auc"] <= 1.0 and "pretrain/demo_margin_loss" in figures
-    logged = (tmp_path / "dqn" / "scalars" / "pretrain" / "coverage_auc.csv").read_text().split()
-    assert [row.split(",")[0] for row in logged[1:]] == ["4", "6"]  # against gradient steps
-
-
-def test_demonstrations_of_held_out_maps_or_without_files_are_refused(setting, tmp_path):
-    _, _, labels, _ = setting
-    cfg = _pretraining_config(tmp_path, {**labels, "maps": ["procedural-1000003-0", "x"]})
+    torch.save({**labels, "maps": ["procedural-1000003-0", "x"]}, path)
     with pytest.raises(ValueError, match="not among the env's 2 procedural training plans"):
-        training_demonstrations(cfg)
+        training_demonstrations(cfg, [path])
     test_house = read_ids("map_id_test")[0]
-    cfg = _pretraining_config(tmp_path, {**labels, "maps": [test_house, labels["maps"][1]]})
+    torch.save({**labels, "maps": [test_house, labels["maps"][1]]}, path)
     with pytest.raises(ValueError, match="1 of its maps are held-out or test-split houses"):
-        training_demonstrations(cfg)
-    with pytest.raises(ConfigError, match="demos.pretrain_updates > 0 needs demos.lookahead"):
-        validate_train_config(
-            _pretraining_config(
-                tmp_path, labels, "demos.lookahead_actions=[]", "demos.pretrain_updates=2"
-            )
-        )
-
-
-def test_the_first_steps_alone_are_the_full_replays_first_steps(setting, tmp_path):
-    _, maps, labels, _ = setting
-    cfg = _pretraining_config(tmp_path, labels)
-    full, first = training_demonstrations(cfg), training_demonstrations(cfg, steps=5)
-    assert first.batch_size == (5 * len(maps),)
-    assert (first["step_count"] < 5).all()
-    head = full[: 5 * len(maps)]  # step-major: the first five steps' rows
-    for key in ("action", "observation", ("next", "observation"), ("next", "reward")):
-        assert torch.equal(first[key], head[key])
+        training_demonstrations(cfg, [path])

@@ -1,17 +1,17 @@
-"""Demonstrations for DQfD's margin loss from the one-step lookahead's episodes.
+"""The one-step lookahead's episodes replayed in a training env, as demonstrations.
 
-The shipped hinted policy learns from the planner's own actions (``planner_action``), so the
-best it can learn is the planner. :mod:`explore.evaluation.lookahead` finds, with the map known,
-the few steps where leaving the planner pays:
+:mod:`explore.evaluation.lookahead` finds, with the map known, the few steps where leaving the
+planner pays:
 
     python -m explore.evaluation.lookahead env=houseexpo maps.id_file=my_train_ids.txt \\
         --trial-steps 40 --actions lookahead_actions.pt
 
 Its ``--actions`` file holds every map's actions. :func:`record_demonstrations` replays them
 in the training env from the same starts and returns the transitions, each with the
-lookahead's action under ``demo_action`` (:data:`~explore.contract.DEMO_ACTION_KEY`): the
-demonstration of the margin loss in ``train.py``'s ``demos.pretrain_updates`` phase. The
-observation a robot has at those states is the belief alone; the labels come from the map.
+lookahead's action under ``demo_action`` (:data:`~explore.contract.DEMO_ACTION_KEY`);
+:mod:`explore.evaluation.departure_values` asks how much of the lookahead's choices those
+observations show. The observation a robot has at those states is the belief alone; the labels
+come from the map.
 """
 
 from pathlib import Path
@@ -125,10 +125,10 @@ def record_demonstrations(env: EnvBase, labels: dict) -> TensorDictBase:
 
 
 def training_demonstrations(
-    cfg: DictConfig, seed: int = 0, steps: int | None = None
+    cfg: DictConfig, paths: list[str | Path], seed: int = 0, steps: int | None = None
 ) -> TensorDictBase:
-    """The transitions of every ``cfg.demos.lookahead_actions`` file, recorded in the training
-    env of ``cfg`` (a ``train.py`` config) on the files' maps; of each episode's first
+    """The transitions of the lookahead ``--actions`` files at ``paths``, recorded in the
+    training env of ``cfg`` (a ``train.py`` config) on the files' maps; of each episode's first
     ``steps`` steps only, if given.
 
     Raises:
@@ -140,7 +140,7 @@ def training_demonstrations(
         forbidden |= set(read_ids(cfg.env.eval_id_file))
     procedural = make_maps(cfg.env, "train") if cfg.env.source == "procedural" else None
     recorded = []
-    for path in cfg.demos.lookahead_actions:
+    for path in paths:
         labels = read_lookahead_actions(path)
         if steps is not None:
             cut = {key: labels[key][:, :steps] for key in ("actions", "planner_actions")}

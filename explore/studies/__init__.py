@@ -1,0 +1,1 @@
+"""Research tools that are not the product: what the lookahead's demonstrations show."""
