@@ -18,7 +18,7 @@ from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from explore.memory import keep_freed_memory
 from explore.training import resumed_config, train
@@ -37,6 +37,10 @@ def main(cfg: DictConfig) -> None:
             cfg.resume,
             f"changed on this command line: {'; '.join(changed)}" if changed else "no change",
         )
+        if hydra_cfg.output_subdir is not None:  # the config the run continues with
+            OmegaConf.save(
+                cfg, Path(hydra_cfg.runtime.output_dir, hydra_cfg.output_subdir, "config.yaml")
+            )
     figures = train(cfg, Path(hydra_cfg.runtime.output_dir))
     if "stopped_by" in figures:
         sys.exit(figures["stopped_by"])

@@ -1,12 +1,12 @@
 """Keep freed memory in the process instead of returning it to the OS (glibc only).
 
-Every env step hands out fresh output tensors (the full-size ``belief`` alone is 26 MB at
-B=256 on 320x320 maps). With glibc's defaults such large blocks are mapped and unmapped each
-time, and the kernel faults and zeroes their pages on every reuse: measured here, a one-row write
-into the env's state took 7 ms instead of 0.1 ms after a full reset, and a step about 15% longer.
-Raising glibc's mmap and trim thresholds makes it recycle those blocks instead. The entry points
-(``train.py``, ``eval.py``, ``python -m explore.bench``) call :func:`keep_freed_memory`; a library
-user may call it too. It changes nothing where glibc is not the allocator.
+Every env step hands out fresh output tensors (the full-size ``belief`` alone is 26 MB at B=256 on
+320x320 maps). With glibc's defaults such large blocks are mapped and unmapped each time, and the
+kernel faults and zeroes their pages on every reuse, which makes a small write into a freshly reset
+env's state and each step slower. Raising glibc's mmap and trim thresholds makes it recycle those
+blocks instead. The entry points (``train.py``, ``eval.py``, ``python -m explore.bench``) call
+:func:`keep_freed_memory`; a library user may call it too. It changes nothing where glibc is not
+the allocator.
 """
 
 import ctypes

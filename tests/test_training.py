@@ -316,6 +316,8 @@ def test_sigint_finishes_the_batch_writes_last_pt_and_resumes_in_the_same_direct
     assert resumed.returncode == 0, output
     changed = f"changed on this command line: total_frames: checkpoint 100000, now {frames + 256}"
     assert changed in output
+    continued = OmegaConf.load(run / ".hydra" / "config.yaml")  # what the resume ran with
+    assert continued.checkpoint.interval_frames == 100000 and continued.total_frames == frames + 256
     assert "evaluate it with: python eval.py 'policies=[" in output
     assert read_checkpoint(last)["frames"] == frames + 256
     rows = log.read_text().splitlines()

@@ -3,7 +3,7 @@
 One ``make_*`` per component, each reading its own config group (``configs/<group>/``):
 the Q-actor and its epsilon-greedy explorer (``model``), the loss and target updater (``loss``),
 the prioritized replay buffer (``buffer``), the collector (``collector``), the optimiser
-(``optim``). The reference paper's Algorithm 1 is the loop in ``train.py``.
+(``optim``). The reference paper's Algorithm 1 is the loop in :mod:`explore.training.loop`.
 """
 
 from collections.abc import Callable, Iterator, Sequence
@@ -146,7 +146,7 @@ def make_collector(
 
 def make_optimizer(cfg: DictConfig, loss: DQNLoss) -> torch.optim.Optimizer:
     """Adam over the online Q-network's parameters, as one fused kernel over all of them
-    (``fused=True``; the per-parameter loop cost 2.4 ms of a 30 ms update on CPU)."""
+    (``fused=True``: no Python loop over the parameters in each update)."""
     return torch.optim.Adam(loss.parameters(), lr=cfg.lr, eps=cfg.eps, fused=True)
 
 
