@@ -22,6 +22,7 @@ from dataclasses import MISSING, dataclass, field, fields, is_dataclass, make_da
 from pathlib import Path
 from typing import Any
 
+import torch
 from hydra.core.config_store import ConfigStore
 from hydra.experimental.callback import Callback
 from hydra.types import RunMode
@@ -240,7 +241,6 @@ class CollectorConfig:
     """a multiple of env.num_envs (x num_workers for multi / ray)"""
     num_workers: int = ranged(2, 1)
     """multi / ray only"""
-    device: str = "cpu"
     ray_options: dict[str, Any] = field(default_factory=dict)
     """ray only: passed to Collector(backend="ray", backend_options=...)"""
 
@@ -352,6 +352,9 @@ class TrainConfig:
     optim: OptimConfig = field(default_factory=OptimConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     seed: int = ranged(0, 0)
+    device: str = "cpu"
+    """the learner's device: both Q-networks, the loss, the optimiser and the replay storage
+    (the env steps on env.device; the collector moves the batches across)"""
     threads: int = ranged(2, 1)
     """torch.set_num_threads"""
     total_frames: int = ranged(600_000, 1)
@@ -597,6 +600,21 @@ def _env_problems(env: DictConfig) -> list[str]:
     return problems
 
 
+def _device_problems(cfg: DictConfig, keys: tuple[str, ...]) -> list[str]:
+    """One message per device setting of ``keys`` that torch does not know or cannot use here."""
+    problems = []
+    for key in keys:
+        name = OmegaConf.select(cfg, key)
+        try:
+            device = torch.device(name)
+        except (RuntimeError, TypeError):
+            problems.append(f"{key}={name!r} is not a torch device (cpu, cuda, cuda:1, ...)")
+            continue
+        if device.type == "cuda" and not torch.cuda.is_available():
+            problems.append(f"{key}={name!r}: torch sees no CUDA device on this machine")
+    return problems
+
+
 TEST_SPLIT = "map_id_test"
 """HouseExpo's official test split: for final evaluations (``eval.py``) only."""
 
@@ -636,6 +654,7 @@ def train_config_problems(cfg: DictConfig) -> list[str]:
             f"collector.frames_per_batch={cfg.collector.frames_per_batch} must be a multiple of "
             f"env.num_envs x workers = {robots}"
         )
+    problems += _device_problems(cfg, ("device", "env.device"))
     if cfg.total_frames < cfg.collector.frames_per_batch:
         problems.append(
             f"total_frames={cfg.total_frames} is less than one batch "
@@ -760,7 +779,9 @@ def upgrade_config(stored: Mapping[str, Any]) -> DictConfig:
         ConfigError: ``stored`` holds a key the schema does not know or a value of the wrong
             type.
     """
-    stored = {k: v for k, v in stored.items() if k != "demos"}  # a group older runs stored
+    stored = {k: v for k, v in stored.items() if k != "demos"}  # settings older runs stored
+    if isinstance(stored.get("collector"), Mapping):  # now the learner's ``device``
+        stored["collector"] = {k: v for k, v in stored["collector"].items() if k != "device"}
     try:
         return OmegaConf.merge(OmegaConf.structured(TrainConfig), IMPLICIT_BEFORE, stored)
     except OmegaConfBaseException as error:

@@ -138,15 +138,24 @@ def leaves(tree: dict, prefix: str = "") -> dict:
     return out
 
 
+#: stored settings this version drops: the collecting policy's device is the learner's ``device``
+DROPPED = {"collector.device"}
+
+
+def kept(stored_leaves: dict) -> dict:
+    return {k: v for k, v in stored_leaves.items() if k not in DROPPED}
+
+
 def test_an_old_policys_config_upgrades_keeping_every_value():
     # the config stored by the policy shipped before 2026-12-21 (tests/data)
     stored = json.loads((ROOT / "tests" / "data" / "old_policy_config.json").read_text())
     upgraded = upgrade_config(stored)
     assert OmegaConf.get_type(upgraded) is TrainConfig
     new = leaves(OmegaConf.to_container(upgraded))
-    assert leaves(stored).items() <= new.items()
-    assert new.keys() - leaves(stored).keys() == {
+    assert kept(leaves(stored)).items() <= new.items()
+    assert new.keys() - kept(leaves(stored)).keys() == {
         "checkpoint.interval_minutes",
+        "device",
         "checkpoint.save_replay",
         "env.kernel",
         "env.planner_hint.planner",
@@ -166,9 +175,10 @@ def test_the_shipped_policys_config_is_complete_and_in_range():
     stored = torch.load(SHIPPED["dqn_houseexpo"], weights_only=True)["config"]
     upgraded = upgrade_config(stored)
     new = leaves(OmegaConf.to_container(upgraded))
-    assert leaves(stored).items() <= new.items()
+    assert kept(leaves(stored)).items() <= new.items()
     added_since = {"init_from", "optim.lr_end", "optim.lr_annealing_frames", "eval.starts"}
-    assert new.keys() - leaves(stored).keys() <= added_since  # added after it was trained
+    added_since.add("device")
+    assert new.keys() - kept(leaves(stored)).keys() <= added_since  # added after it was trained
     assert range_problems(upgraded, TrainConfig) == []
     # a config from before those settings gets what its run had: no init, a constant rate
     older = {**stored, "optim": {k: stored["optim"][k] for k in ("lr", "eps")}}

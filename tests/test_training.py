@@ -34,7 +34,8 @@ from explore.evaluation.metrics import coverage_auc
 from explore.evaluation.protocol import run_episodes
 from explore.pipeline import make_env, make_maps, observation_levels, planner_hint_channel
 from explore.training import resumed_config, train
-from explore.training.learner import make_learner, save_learner
+from explore.training.learner import learner_tensors, make_learner, save_learner
+from explore.training.loop import learn
 from explore.training.periodic_eval import evaluate, make_eval_env
 from explore.training.resume import resume_command
 from explore.training.schedule import Schedule
@@ -99,6 +100,21 @@ def test_save_replay_makes_its_folder_and_reads_back_the_same_transitions(collec
     assert load_replay(restored, folder) and len(restored) == len(buffer)
     index = torch.arange(len(buffer))
     assert (restored.storage.get(index) == buffer.storage.get(index)).all()  # packed as stored
+
+
+def test_every_learner_tensor_is_on_the_configured_device(collected):
+    cfg = smoke_config("device=cpu")
+    device = torch.device(cfg.device)
+    learner = make_learner(cfg, make_env(cfg.env, make_maps(cfg.env), seed=0))
+    learner.buffer.extend(collected)
+    figures = learn(learner, cfg)  # gradient steps: the optimiser's state exists
+    assert figures["train/loss"] > 0
+    tensors = learner_tensors(learner)
+    for part in ("value_network_params", "target_value_network_params", "optimizer", "replay"):
+        assert any(part in name for name in tensors), part
+    assert {name: t.device for name, t in tensors.items() if t.device != device} == {}
+    assert next(learner.explorer.parameters()).device == device
+    assert learner.buffer.sample()[OBSERVATION_KEY].device == device
 
 
 def test_checkpoint_of_another_network_is_refused(tmp_path):

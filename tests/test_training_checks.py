@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 from hydra import compose, initialize_config_dir
 
 from explore.config import TrainConfig, train_config_problems, upgrade_config
@@ -141,3 +142,12 @@ def test_the_config_module_imports_neither_the_policies_nor_the_training_package
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert out.returncode == 0 and out.stdout.strip() == "[]", out.stderr
     assert "demos" not in TrainConfig.__dataclass_fields__
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="needs a machine without CUDA")
+def test_a_device_torch_cannot_use_is_refused():
+    problems = train_config_problems(config("smoke", "device=cuda", "env.device=gpu"))
+    assert problems == [
+        "device='cuda': torch sees no CUDA device on this machine",
+        "env.device='gpu' is not a torch device (cpu, cuda, cuda:1, ...)",
+    ]

@@ -24,10 +24,10 @@ from explore.agents.replay import CompactTransitions, RowGatherStorage
 from explore.contract import ACTION_MASK_KEY, OBSERVATION_KEY
 
 
-def make_q_actor(cfg: DictConfig, env: EnvBase) -> QValueActor:
-    """The greedy Q-value actor: ``observation`` -> ``action``, ``action_value``; with
-    ``cfg.action_mask`` it never picks an action the env's ``action_mask`` rules out (nor does
-    Double DQN's choice of the next action, which goes through the same actor)."""
+def make_q_actor(cfg: DictConfig, env: EnvBase, device: str | torch.device = "cpu") -> QValueActor:
+    """The greedy Q-value actor on ``device``: ``observation`` -> ``action``, ``action_value``;
+    with ``cfg.action_mask`` it never picks an action the env's ``action_mask`` rules out (nor
+    does Double DQN's choice of the next action, which goes through the same actor)."""
     channels = env.observation_spec[OBSERVATION_KEY].shape[-3]
     net = QNetwork(
         in_channels=channels,
@@ -39,9 +39,9 @@ def make_q_actor(cfg: DictConfig, env: EnvBase) -> QValueActor:
         input_size=env.observation_spec[OBSERVATION_KEY].shape[-1],
     )
     return QValueActor(
-        TensorDictModule(net, in_keys=[OBSERVATION_KEY], out_keys=["action_value"]),
+        TensorDictModule(net.to(device), in_keys=[OBSERVATION_KEY], out_keys=["action_value"]),
         in_keys=["action_value"],
-        spec=env.action_spec_unbatched,
+        spec=env.action_spec_unbatched.to(device),
         action_mask_key=ACTION_MASK_KEY if cfg.action_mask else None,
     )
 
@@ -49,22 +49,25 @@ def make_q_actor(cfg: DictConfig, env: EnvBase) -> QValueActor:
 def make_explorer(
     cfg: DictConfig, actor: QValueActor, env: EnvBase
 ) -> tuple[TensorDictSequential, EGreedyModule]:
-    """``actor`` followed by epsilon-greedy, annealed linearly over ``cfg.annealing_frames``;
-    random actions respect the actor's action mask."""
+    """``actor`` followed by epsilon-greedy, annealed linearly over ``cfg.annealing_frames``,
+    on the actor's device; random actions respect the actor's action mask."""
+    device = next(actor.parameters()).device
     greedy = EGreedyModule(
-        env.action_spec_unbatched,
+        env.action_spec_unbatched.to(device),
         eps_init=cfg.eps_init,
         eps_end=cfg.eps_end,
         annealing_num_steps=cfg.annealing_frames,
         action_mask_key=actor.module[-1].action_mask_key,  # the QValueModule's
     )
-    return TensorDictSequential(actor, greedy), greedy
+    return TensorDictSequential(actor, greedy.to(device)), greedy
 
 
 def make_loss(cfg: DictConfig, actor: QValueActor) -> tuple[DQNLoss, HardUpdate | SoftUpdate]:
-    """Double DQN loss (``delay_value=True``, ``double_dqn=True``) and its target updater."""
+    """Double DQN loss (``delay_value=True``, ``double_dqn=True``) and its target updater, on
+    the actor's device."""
     loss = DQNLoss(actor, loss_function=cfg.loss_function, delay_value=True, double_dqn=True)
     loss.make_value_estimator(gamma=cfg.gamma)
+    loss.to(next(actor.parameters()).device)
     if cfg.target_update == "hard":
         updater = HardUpdate(loss, value_network_update_interval=cfg.hard_update_interval)
     else:
@@ -79,12 +82,13 @@ def make_buffer(
     n_steps: int = 1,
     hint_channel: int | None = None,
     levels: Sequence[int] | None = None,
+    device: str | torch.device = "cpu",
 ):
     """Proportional prioritized replay (alpha, beta) over packed transitions
     (:class:`~explore.agents.replay.CompactTransitions`; ``hint_channel``: the observation's
     planner-hint channel, rebuilt from the stored actions; ``levels``: the values each channel
-    takes, :func:`explore.pipeline.observation_levels`), gathered by
-    :class:`~explore.agents.replay.RowGatherStorage`."""
+    takes, :func:`explore.pipeline.observation_levels`), stored on ``device`` and gathered by
+    :class:`~explore.agents.replay.RowGatherStorage` (the priorities stay on the CPU)."""
     transform = CompactTransitions(
         observation_shape,
         num_frames=num_frames,
@@ -96,7 +100,7 @@ def make_buffer(
         alpha=cfg.alpha,
         beta=cfg.beta_init,
         priority_key="td_error",
-        storage=RowGatherStorage(cfg.capacity),
+        storage=RowGatherStorage(cfg.capacity, device=device),
         batch_size=cfg.batch_size,
         transform=transform,
     )
@@ -110,18 +114,23 @@ def make_collector(
     init_random_frames: int,
     n_steps: int = 1,
     gamma: float = 0.99,
+    policy_device: str | torch.device = "cpu",
+    env_device: str | torch.device = "cpu",
 ):
     """The collector ``cfg.backend`` names: ``sync`` (one process, the batched env),
     ``multi`` (``cfg.num_workers`` processes, ``MultiSyncCollector``) or ``ray``
     (``Collector(backend="ray")``, needs the ``ray`` extra). With ``n_steps > 1`` batches are
     post-processed into n-step transitions (``MultiStep``: discounted n-step rewards, the next
-    observation ``n`` steps ahead, ``steps_to_next_obs`` for the loss's ``gamma ** n``)."""
+    observation ``n`` steps ahead, ``steps_to_next_obs`` for the loss's ``gamma ** n``).
+    The env steps on ``env_device``, the policy acts on ``policy_device`` (the collector moves
+    each step's data across), and the batches it hands out are on the CPU."""
     common = dict(
         postproc=MultiStep(gamma=gamma, n_steps=n_steps) if n_steps > 1 else None,
         frames_per_batch=cfg.frames_per_batch,
         total_frames=total_frames,
         init_random_frames=init_random_frames,
-        device=cfg.device,
+        policy_device=policy_device,
+        env_device=env_device,
         storing_device="cpu",
     )
     # a feed-forward Q-network needs no InitTracker; TorchRL 0.14 warns unless told so (its

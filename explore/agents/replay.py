@@ -370,6 +370,7 @@ class RowGatherStorage(LazyTensorStorage):
         if index.numel() and not 0 <= int(index.min()) <= int(index.max()) < len(self):
             raise IndexError(f"rows {index.tolist()} out of range [0, {len(self)})")
         stored = self._storage if self._is_full else self._storage[: self._len_along_dim0]
+        index = index.to(stored.device)  # the sampler's rows are on the CPU
         return stored.apply(lambda field: field.index_select(0, index), batch_size=index.shape)
 
 

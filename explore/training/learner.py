@@ -48,10 +48,10 @@ class Learner:
 
 
 def make_learner(cfg: DictConfig, env: EnvBase) -> Learner:
-    """A fresh learner for the observations and actions of ``env``; with ``cfg.init_from``
-    (and no ``cfg.resume``, which restores its own weights) its online and target networks
-    start from that checkpoint's or policy's online network."""
-    actor = make_q_actor(cfg.model, env)
+    """A fresh learner on ``cfg.device`` for the observations and actions of ``env``; with
+    ``cfg.init_from`` (and no ``cfg.resume``, which restores its own weights) its online and
+    target networks start from that checkpoint's or policy's online network."""
+    actor = make_q_actor(cfg.model, env, device=cfg.device)
     if cfg.init_from is not None and cfg.resume is None:
         actor.load_state_dict(load_initial_weights(resolve_policy(cfg.init_from), cfg))
         logger.info("online and target networks start from %s", cfg.init_from)
@@ -72,8 +72,22 @@ def make_learner(cfg: DictConfig, env: EnvBase) -> Learner:
             cfg.loss.n_steps,
             hint_channel=planner_hint_channel(cfg.env),
             levels=observation_levels(env),
+            device=cfg.device,
         ),
     )
+
+
+def learner_tensors(learner: Learner) -> dict[str, torch.Tensor]:
+    """Every tensor the learner computes with, by name: both Q-networks' parameters (the loss
+    module's), the exploration's state, the optimiser's state and the replay storage."""
+    tensors = {f"loss.{k}": v for k, v in learner.loss.state_dict().items()}
+    tensors |= {f"exploration.{k}": v for k, v in learner.greedy.state_dict().items()}
+    for i, state in enumerate(learner.optimizer.state.values()):
+        tensors |= {f"optimizer.{i}.{k}": v for k, v in state.items() if torch.is_tensor(v)}
+    if learner.buffer.storage.initialized:
+        stored = learner.buffer.storage._storage.flatten_keys()
+        tensors |= {f"replay.{k}": v for k, v in stored.items()}
+    return tensors
 
 
 def restore_learner(learner: Learner, cfg: DictConfig) -> None:

@@ -56,6 +56,8 @@ def make_training_collector(cfg: DictConfig, env_fn, learner: Learner):
         cfg.init_random_frames if fresh_start else 0,
         n_steps=cfg.loss.n_steps,
         gamma=cfg.loss.gamma,
+        policy_device=cfg.device,
+        env_device=cfg.env.device,
     )
 
 

@@ -1,5 +1,7 @@
 """The greedy evaluation on held-out maps during training; ``best.pt`` at each best AUC."""
 
+import copy
+
 import torch
 from omegaconf import DictConfig
 from torchrl.envs import EnvBase
@@ -25,11 +27,15 @@ def make_eval_env(cfg: DictConfig) -> EnvBase:
 def evaluate(learner: Learner, cfg: DictConfig, env: EnvBase) -> dict[str, float]:
     """Greedy episodes on the held-out maps, from ``eval.starts`` start poses each; ``best.pt``
     when their AUC is a new best. Returns ``eval/coverage_200`` and ``eval/coverage_auc``
-    (means over every episode)."""
+    (means over every episode). A learner on another device than the env's acts through a copy
+    of its online network on the env's device."""
+    actor = learner.actor
+    if next(actor.parameters()).device != env.device:
+        actor = copy.deepcopy(actor).to(env.device)
     index = torch.arange(env.batch_size[0])
     curves = EpisodeCurves.cat(
         [
-            run_episodes(learner.actor, env, index, start_seed=seed, steps=cfg.eval.steps)
+            run_episodes(actor, env, index, start_seed=seed, steps=cfg.eval.steps)
             for seed in range(cfg.eval.starts)
         ]
     )
