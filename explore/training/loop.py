@@ -153,8 +153,8 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
             if ready_to_learn(learner, cfg):  # sample, loss, step, priorities, target
                 fresh.update(learn(learner, cfg))
                 progress.phase("train")
-            collector.update_policy_weights_()
             fresh.update(anneal(learner, cfg, data.numel()))
+            collector.update_policy_weights_()  # the new weights and epsilon
             fresh["train/updates"] = float(learner.updates)
             fresh.update(machine_figures(learner, start, start_frames))
             progress.update(data, {**figures, **fresh})
