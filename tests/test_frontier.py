@@ -10,7 +10,6 @@ from explore.contract import FREE, OCCUPIED, UNKNOWN
 from explore.envs import GridExplorerEnv
 from explore.maps.procedural import procedural_mapset
 from explore.sim.clusters import (
-    FrontierTracker,
     closest_cluster,
     frontier_clusters,
     full_block_stats,
@@ -25,6 +24,7 @@ from explore.sim.word_window import (
     CODE_OTHER,
     word_window,
 )
+from explore.transforms.frontier_tracker import FrontierTracker
 
 
 def brute_force_frontier(belief: np.ndarray, connectivity: int) -> np.ndarray:

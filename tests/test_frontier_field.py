@@ -13,15 +13,15 @@ from explore.contract import FORWARD, FREE, OCCUPIED, UNKNOWN
 from explore.envs import GridExplorerEnv
 from explore.maps.procedural import procedural_mapset
 from explore.sim.frontier import update_radius_for
-from explore.sim.frontier_field import (
+from explore.sim.params import SimParams
+from explore.transforms import FrontierFieldTransform
+from explore.transforms.field_torch import (
     FIELD_CLOSER,
     FIELD_FRONTIER,
     FIELD_PATH,
     FIELD_REACHABLE,
     frontier_field,
 )
-from explore.sim.params import SimParams
-from explore.transforms import FrontierFieldTransform
 
 PARAMS = SimParams()
 CENTRE = PARAMS.crop_cells // 2

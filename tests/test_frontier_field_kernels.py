@@ -9,14 +9,12 @@ from torchrl.envs import TransformedEnv
 
 from explore.envs import GridExplorerEnv
 from explore.maps.procedural import procedural_mapset
-from explore.sim.field_state import FrontierField
 from explore.sim.frontier import update_radius_for
-from explore.sim.frontier_field import FIELD_CLOSER, FIELD_PATH, distance_at, field_distances
 from explore.sim.params import SimParams
 from explore.sim.planning import wavefront
 from explore.transforms import FrontierFieldTransform
-
-pytest.importorskip("numba")
+from explore.transforms.field_state import FrontierField
+from explore.transforms.field_torch import FIELD_CLOSER, FIELD_PATH, distance_at, field_distances
 
 PARAMS = SimParams()
 RADIUS = update_radius_for(PARAMS)

@@ -1,6 +1,7 @@
 """The numba kernels of the global map and the APF reward against the torch code: the same
-outputs, bit for bit (explore.sim.transform_kernels through explore.sim.word_window,
-explore.sim.clusters, explore.transforms.global_map and explore.transforms.apf).
+outputs, bit for bit (explore.sim.word_window_numba, explore.transforms.global_map_numba,
+explore.transforms.frontier_tracker_numba and explore.transforms.apf_numba through the classes
+that call them).
 
 Rollouts run two composed envs with the same maps, seed and actions, one with
 ``kernel="torch"`` (the reference) and one with ``kernel="numba"``, and compare every tensordict
@@ -20,7 +21,7 @@ from explore.envs import GridExplorerEnv
 from explore.maps import MapSet
 from explore.maps.procedural import generate_floor_plan, procedural_mapset
 from explore.sim import kernels
-from explore.sim.clusters import FrontierTracker, full_block_stats
+from explore.sim.clusters import full_block_stats
 from explore.sim.frontier import frontier_mask, update_radius_for
 from explore.sim.kernels import numba_serves, over_rows
 from explore.sim.params import SimParams
@@ -29,15 +30,22 @@ from explore.sim.word_window import (
     _numba_word_window,
     _torch_word_window,
 )
-from explore.transforms import APFRewardTransform, GlobalMapTransform
+from explore.transforms import (
+    APFRewardTransform,
+    GlobalMapTransform,
+    frontier_tracker_numba,
+    global_map_numba,
+)
 from explore.transforms.apf import nearest_obstacle_dist2
-
-pytest.importorskip("numba")
-from explore.sim import transform_kernels  # noqa: E402
+from explore.transforms.frontier_tracker import FrontierTracker
 
 PARAMS = SimParams()
 RADIUS = update_radius_for(PARAMS)
-KERNELS = ("refresh_global_map", "refresh_block_stats", "closest_cluster_centres")
+KERNELS = {
+    "refresh_global_map": global_map_numba,
+    "refresh_block_stats": frontier_tracker_numba,
+    "closest_cluster_centres": frontier_tracker_numba,
+}
 
 
 def rectangular_maps() -> MapSet:
@@ -118,10 +126,10 @@ def test_numba_kernels_match_torch_over_rollouts_with_partial_resets(
     reference_env = make_env("torch", maps, size, encoding, connectivity)
     reference = rollout(reference_env)
     calls = []
-    for name in KERNELS:
-        kernel = getattr(transform_kernels, name)
+    for name, module in KERNELS.items():
+        kernel = getattr(module, name)
         spy = lambda *args, _k=kernel, _n=name: calls.append(_n) or _k(*args)  # noqa: E731
-        monkeypatch.setattr(transform_kernels, name, spy)
+        monkeypatch.setattr(module, name, spy)
     fast_env = make_env("numba", maps, size, encoding, connectivity)
     fast = rollout(fast_env)
     assert set(calls) == set(KERNELS)  # the fast path ran

@@ -6,7 +6,7 @@ cell with at least one ``UNKNOWN`` neighbour; the neighbourhood is 4-connected b
 border never makes a frontier.
 
 The kernels here serve every user of frontiers: clusters and their tracker
-(:mod:`explore.sim.clusters`), the frontier field (:mod:`explore.sim.frontier_field`), the
+(:mod:`explore.sim.clusters`), the frontier field (:mod:`explore.transforms.field_torch`), the
 transforms of :mod:`explore.transforms` and the classical baselines. Everything is batched over
 the leading dimensions and device-agnostic.
 """

@@ -1,10 +1,10 @@
 """The ``kernel=`` switch of every component that has a compiled CPU path.
 
-The env step (:mod:`explore.sim.fused_step`), the transforms' per-step work
-(:mod:`explore.sim.transform_kernels`), the frontier field (:mod:`explore.sim.field_kernels`)
-and the replay memory's rebuild each have batched torch code -- the reference, and the path on
-every device -- and numba kernels for the CPU that give the same results. They all take
-``kernel=`` from :data:`KERNELS` and decide with :func:`numba_serves`.
+The env step (:mod:`explore.sim.fused_step`), the word window
+(:mod:`explore.sim.word_window_numba`), the transforms' per-step work and the replay memory's
+rebuild each have batched torch code -- the reference, and the path on every device -- and
+numba kernels for the CPU that give the same results. They all take ``kernel=`` from
+:data:`KERNELS` and decide with :func:`numba_serves`.
 
 The numba kernels work one robot at a time and release the GIL, so :func:`over_rows` splits a
 batch's robots among as many threads as torch may use (``torch.get_num_threads()``, the
@@ -19,28 +19,19 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import TypeVar
 
+import numpy as np
 import torch
-
-try:  # numba is optional: without it everything runs the torch code
-    import numba  # noqa: F401
-
-    HAVE_NUMBA = True
-except ImportError:
-    HAVE_NUMBA = False
 
 KERNELS = ("auto", "torch", "numba")
 """``kernel=`` choices: ``"torch"`` the batched torch code (any device; the reference),
-``"numba"`` the compiled CPU kernels (CPU tensors only), ``"auto"`` numba on CPU when it
-imports, else torch."""
+``"numba"`` the compiled CPU kernels (CPU tensors only), ``"auto"`` numba on CPU, torch
+elsewhere."""
 
 
 def check_kernel(kernel: str) -> None:
-    """ValueError unless ``kernel`` is one of :data:`KERNELS`; ImportError for ``"numba"``
-    without numba."""
+    """ValueError unless ``kernel`` is one of :data:`KERNELS`."""
     if kernel not in KERNELS:
         raise ValueError(f"kernel must be one of {KERNELS}, got {kernel!r}")
-    if kernel == "numba" and not HAVE_NUMBA:
-        raise ImportError("kernel='numba' needs numba (pip install numba)")
 
 
 def numba_serves(kernel: str, device: torch.device) -> bool:
@@ -53,7 +44,7 @@ def numba_serves(kernel: str, device: torch.device) -> bool:
         if kernel == "numba":
             raise ValueError(f"kernel='numba' runs on CPU only, not on {device}")
         return False
-    return HAVE_NUMBA
+    return True
 
 
 #: the fewest robots a thread of :func:`over_rows` takes: below it the hand-off costs more than
@@ -64,6 +55,7 @@ MIN_ROWS_PER_THREAD = 32
 SLICES_PER_THREAD = 4
 
 _T = TypeVar("_T")
+_Arrays = TypeVar("_Arrays", bound=tuple)
 _pool: tuple[int, ThreadPoolExecutor] | None = None  # (pid that made it, the pool)
 _pool_lock = threading.Lock()
 
@@ -110,3 +102,11 @@ def over_rows(num: int, run: Callable[[slice], _T], threads: int | None = None) 
     for future in others:
         future.result()
     return results
+
+
+def rows_of(arrays: _Arrays, rows: slice) -> _Arrays:
+    """A structured kernel argument (a ``NamedTuple``) for the robots ``rows``: each numpy
+    array field cut to ``rows`` along its first axis, the other fields (scalars) as they are.
+    Such a structure holds per-robot arrays only (robots first); what every robot shares
+    goes in another argument."""
+    return type(arrays)(*(x[rows] if isinstance(x, np.ndarray) else x for x in arrays))

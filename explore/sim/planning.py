@@ -1,7 +1,7 @@
 """Batched path planning on a coarse grid of the known map, in torch (no loop over the batch).
 
 The frontier planners (:mod:`explore.baselines.frontier`) and the frontier field
-(:mod:`explore.sim.frontier_field`) work on **blocks** of ``block x block`` map cells
+(:mod:`explore.transforms.field_torch`) work on **blocks** of ``block x block`` map cells
 (4 cells = 0.25 m at the ``houseexpo`` preset). A block is *traversable* when it holds a
 known free cell where the robot disc touches no known occupied cell (obstacles inflated by the
 robot radius, exactly, at the map's resolution); unknown cells do not block planning, the

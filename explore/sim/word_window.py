@@ -5,14 +5,13 @@ is column ``8 w + k``). :func:`word_window` codes every cell of a window around 
 (free, occupied, frontier; :data:`CODE_FREE` ...) in one pass over such words, and
 :func:`word_block_stats` reads the :func:`~explore.sim.clusters.block_stats` of 8 x 8 blocks
 from it. The incremental global map (:class:`~explore.transforms.GlobalMapTransform`) and the
-frontier tracker (:class:`~explore.sim.clusters.FrontierTracker`) both read the window of one
-step; a :class:`WordWindowCache` lets them share it.
+frontier tracker (:class:`~explore.transforms.frontier_tracker.FrontierTracker`) both read the
+window of one step; a :class:`WordWindowCache` lets them share it.
 
-Kernels: the window, and the per-step work of those transforms that reads it, has a compiled
-CPU version in :mod:`explore.sim.transform_kernels` (numba), bit-identical to the torch code
-here, which stays the reference and the CUDA path. Each user takes a ``kernel`` argument
-(:data:`~explore.sim.kernels.KERNELS`; :func:`~explore.sim.kernels.numba_serves` says which
-one runs).
+Kernels: the window has a compiled CPU version in :mod:`explore.sim.word_window_numba`,
+bit-identical to the torch code here, which stays the reference and the CUDA path. Each user
+takes a ``kernel`` argument (:data:`~explore.sim.kernels.KERNELS`;
+:func:`~explore.sim.kernels.numba_serves` says which one runs).
 """
 
 import sys
@@ -23,13 +22,8 @@ import numpy as np
 import torch
 
 from explore.contract import FREE, OCCUPIED, UNKNOWN
-from explore.sim.kernels import numba_serves, over_rows
-
-try:  # the compiled kernels are optional: without numba everything runs the torch code
-    from explore.sim import transform_kernels
-except ImportError:
-    transform_kernels = None
-
+from explore.sim import word_window_numba
+from explore.sim.kernels import numba_serves, over_rows, rows_of
 
 _LANES = 0x0101010101010101
 _LOW7 = 0x7F7F7F7F7F7F7F7F
@@ -77,6 +71,12 @@ class WordWindow:
     col0: torch.Tensor
     reach: int
 
+    def arrays(self, dtype: type = np.uint64) -> word_window_numba.WindowArrays:
+        """The window as numpy views for the numba kernels (CPU), ``codes`` as ``dtype``
+        (``np.uint64`` words or ``np.uint8`` cell codes)."""
+        codes = self.codes.numpy().view(dtype)
+        return word_window_numba.WindowArrays(codes, self.row0.numpy(), self.col0.numpy())
+
 
 def word_window_applies(belief: torch.Tensor, reach: int) -> bool:
     """Whether :func:`word_window` can serve ``[N, H, W]`` uint8 beliefs for this reach."""
@@ -107,26 +107,26 @@ def _word_window(
 def _numba_word_window(
     belief: torch.Tensor, cell: torch.Tensor, reach: int, connectivity: int
 ) -> WordWindow:
-    """The window by :func:`~explore.sim.transform_kernels.word_window_codes` (CPU)."""
+    """The window by :func:`~explore.sim.word_window_numba.word_window_codes` (CPU)."""
     num = belief.shape[0]
-    codes = torch.empty(num, *_window_shape(reach), dtype=torch.int64)
-    row0 = torch.empty(num, dtype=torch.int64)
-    col0 = torch.empty(num, dtype=torch.int64)
-    words, cells = belief.view(torch.int64).numpy().view(np.uint64), cell.numpy()
-    row0_np, col0_np, codes_np = row0.numpy(), col0.numpy(), codes.numpy().view(np.uint64)
+    window = WordWindow(
+        torch.empty(num, *_window_shape(reach), dtype=torch.int64),
+        torch.empty(num, dtype=torch.int64),
+        torch.empty(num, dtype=torch.int64),
+        reach,
+    )
+    words, cells, out = (
+        belief.view(torch.int64).numpy().view(np.uint64),
+        cell.numpy(),
+        window.arrays(),
+    )
     over_rows(
         num,
-        lambda rows: transform_kernels.word_window_codes(
-            words[rows],
-            cells[rows],
-            reach,
-            connectivity,
-            row0_np[rows],
-            col0_np[rows],
-            codes_np[rows],
+        lambda rows: word_window_numba.word_window_codes(
+            words[rows], cells[rows], reach, connectivity, rows_of(out, rows)
         ),
     )
-    return WordWindow(codes, row0, col0, reach)
+    return window
 
 
 def _torch_word_window(
@@ -178,7 +178,7 @@ class WordWindowCache:
     """The last :func:`word_window` computed, for the transforms of one env step to share.
 
     :class:`~explore.transforms.GlobalMapTransform` and the
-    :class:`~explore.sim.clusters.FrontierTracker` of
+    :class:`~explore.transforms.frontier_tracker.FrontierTracker` of
     :class:`~explore.transforms.APFRewardTransform` read the same window of the same belief
     after each step; the pipeline (:func:`explore.pipeline.make_env`) creates one cache per env
     and hands it to both, so the window is computed once per step. A result is reused only

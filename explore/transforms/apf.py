@@ -25,8 +25,8 @@ Choices:
 * ``delta`` uses the belief and pose at time ``t`` (the root tensordict of ``_step``).
 
 State: with ``update_radius_cells`` set (e.g. :func:`explore.sim.frontier.update_radius_for`
-for :class:`~explore.envs.GridExplorerEnv`), a :class:`~explore.sim.clusters.FrontierTracker`
-keeps each row's frontier blocks and refreshes only around the robot (reading the step's
+for :class:`~explore.envs.GridExplorerEnv`), a
+:class:`~explore.transforms.frontier_tracker.FrontierTracker` keeps each row's frontier blocks and refreshes only around the robot (reading the step's
 shared :class:`~explore.sim.word_window.WordWindowCache` where one is handed to
 ``word_windows``); the ``delta`` of every new observation is computed when it arrives (reset
 or step) and used at the next step. The blocks and the ``delta`` are registered buffers. ``None``
@@ -43,13 +43,14 @@ from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite
 
 from explore.contract import APF_REWARD_KEY, BELIEF_KEY, OCCUPIED, POSE_KEY
-from explore.sim.clusters import FrontierTracker
 from explore.sim.frontier import gather_cells
 from explore.sim.kernels import check_kernel, numba_serves, over_rows
 from explore.sim.motion import candidate_poses
 from explore.sim.params import SimParams
-from explore.sim.word_window import WordWindowCache, transform_kernels
+from explore.sim.word_window import WordWindowCache
+from explore.transforms import apf_numba
 from explore.transforms.common import BeliefTransform
+from explore.transforms.frontier_tracker import FrontierTracker
 
 
 def nearest_obstacle_dist2(
@@ -78,7 +79,7 @@ def nearest_obstacle_dist2(
         )
         over_rows(
             grids.shape[0],
-            lambda rows: transform_kernels.nearest_obstacle_dist2(
+            lambda rows: apf_numba.nearest_obstacle_dist2(
                 grids[rows], at[rows], radius_cells, dist2[rows]
             ),
         )
@@ -115,7 +116,8 @@ class APFRewardTransform(BeliefTransform):
         cell_size_m: cell side in metres (distances are taken in metres).
         min_cluster_size: smallest frontier cluster that can be the goal, in cells.
         cluster_block: block side (cells) of the clustering grid
-            (:class:`~explore.sim.clusters.FrontierTracker`; 1 is exact 8-connectivity).
+            (:class:`~explore.transforms.frontier_tracker.FrontierTracker`; 1 is exact
+            8-connectivity).
         obstacle_radius_m: influence radius of the repulsion (metres).
         candidate_poses_fn: ``pose [*B, 3] -> [*B, A, 3]`` next pose per action; default the
             kinematics of ``sim_params``.
@@ -129,7 +131,8 @@ class APFRewardTransform(BeliefTransform):
             blocks); None (default) computes the window alone.
         kernel: :data:`~explore.sim.kernels.KERNELS`: what refreshes the frontier blocks
             and finds the goal and obstacle distances (``"auto"``: the numba kernels of
-            :mod:`explore.sim.transform_kernels` on CPU); the reward is the same.
+            :mod:`explore.transforms.frontier_tracker_numba` and
+            :mod:`explore.transforms.apf_numba` on CPU); the reward is the same.
 
     Examples:
         >>> import torch

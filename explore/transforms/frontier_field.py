@@ -1,17 +1,17 @@
 """``FrontierFieldTransform``: which way the nearest frontier lies, as an egocentric image.
 
-The image and how it is computed are those of :mod:`explore.sim.frontier_field` (its layer
+The image and how it is computed are those of :mod:`explore.transforms.field_torch` (its layer
 codes ``FIELD_REACHABLE`` ... ``FIELD_FRONTIER`` included); this module is the TorchRL class
 over those kernels, which also rewards progress along the field.
 
 State: the field of each row's last observation is a
-:class:`~explore.sim.field_state.FieldState` (frontier and traversable blocks, geodesic
+:class:`~explore.transforms.field_state.FieldState` (frontier and traversable blocks, geodesic
 distances to the nearest frontier, the robot's own), kept as registered buffers and read as
 :attr:`FrontierFieldTransform.field_state`; a
-:class:`~explore.sim.field_state.FrontierField` updates it. With ``update_radius_cells`` set,
+:class:`~explore.transforms.field_state.FrontierField` updates it. With ``update_radius_cells`` set,
 the blocks are refreshed only around the robot after a step; ``None`` recomputes them from the
 whole belief. ``forward`` (bare tensordicts, replay pipelines) is always stateless. On CPU the
-update runs the numba kernels of :mod:`explore.sim.field_kernels` when numba imports
+update runs the numba kernels of :mod:`explore.transforms.field_numba` when numba imports
 (``kernel="auto"``), with the same images and rewards as the torch kernels.
 """
 
@@ -22,10 +22,10 @@ from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite
 
 from explore.contract import BELIEF_KEY, FRONTIER_FIELD_KEY, FRONTIER_PROGRESS_KEY, POSE_KEY
-from explore.sim.field_state import FieldState, FrontierField
-from explore.sim.frontier_field import FIELD_FRONTIER
 from explore.sim.params import SimParams
 from explore.transforms.common import BeliefImageTransform, BeliefPose
+from explore.transforms.field_state import FieldState, FrontierField
+from explore.transforms.field_torch import FIELD_FRONTIER
 
 
 class FrontierFieldTransform(BeliefImageTransform):
@@ -60,14 +60,14 @@ class FrontierFieldTransform(BeliefImageTransform):
         progress_key: where the progress goes (only with ``progress_coef > 0``).
         kernel: ``"auto"`` (default: numba on CPU when it imports, else torch), ``"torch"``
             (the reference) or ``"numba"`` (CPU only); see
-            :class:`~explore.sim.field_state.FrontierField`.
+            :class:`~explore.transforms.field_state.FrontierField`.
 
     Examples:
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from explore.contract import FREE, UNKNOWN
         >>> from explore.sim import SimParams
-        >>> from explore.sim.frontier_field import FIELD_FRONTIER, FIELD_PATH
+        >>> from explore.transforms.field_torch import FIELD_FRONTIER, FIELD_PATH
         >>> from explore.transforms import FrontierFieldTransform
         >>> belief = torch.full((2, 128, 128), UNKNOWN, dtype=torch.uint8)
         >>> belief[:, 32:96, 32:96] = FREE
@@ -95,7 +95,7 @@ class FrontierFieldTransform(BeliefImageTransform):
         "_seen_belief",
     )
     """The buffers holding :attr:`field_state`, in the order of the fields of
-    :class:`~explore.sim.field_state.FieldState`."""
+    :class:`~explore.transforms.field_state.FieldState`."""
 
     def __init__(
         self,
@@ -149,7 +149,7 @@ class FrontierFieldTransform(BeliefImageTransform):
     def field_state(self) -> FieldState | None:
         """The field of every row's last observation in the env loop (None before the first
         reset): read it, e.g. ``field_state.distance`` for the geodesic distances (see
-        :mod:`explore.sim.field_state`), never write into it; the next step updates it in
+        :mod:`explore.transforms.field_state`), never write into it; the next step updates it in
         place."""
         if self._frontier_blocks is None:
             return None

@@ -38,13 +38,14 @@ stateless.
 
 from collections.abc import Sequence
 
+import numpy as np
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite
 
 from explore.contract import BELIEF_KEY, FREE, GLOBAL_MAP_KEY, OCCUPIED, POSE_KEY
 from explore.sim.frontier import OUTSIDE, check_connectivity, window_frontier
-from explore.sim.kernels import check_kernel, numba_serves, over_rows
+from explore.sim.kernels import check_kernel, numba_serves, over_rows, rows_of
 from explore.sim.word_window import (
     CODE_FREE,
     CODE_FRONTIER,
@@ -52,10 +53,10 @@ from explore.sim.word_window import (
     CODE_OTHER,
     WordWindow,
     WordWindowCache,
-    transform_kernels,
     word_window,
     word_window_applies,
 )
+from explore.transforms import global_map_numba
 from explore.transforms.common import BeliefImageTransform, BeliefPose
 
 GLOBAL_FRONTIER = 3
@@ -85,7 +86,7 @@ class GlobalMapTransform(BeliefImageTransform):
             :class:`~explore.sim.word_window.WordWindowCache`; None (default) computes the
             window alone.
         kernel: :data:`~explore.sim.kernels.KERNELS`: what does the incremental refresh
-            (``"auto"``: the numba kernels of :mod:`explore.sim.transform_kernels` on CPU);
+            (``"auto"``: the numba kernels of :mod:`explore.transforms.global_map_numba` on CPU);
             the image is the same.
 
     Examples:
@@ -237,25 +238,16 @@ class GlobalMapTransform(BeliefImageTransform):
         )
         span = min(self.size, 2 * radius // scale + 2)
         if numba_serves(self.kernel, belief.device):
-            codes, row0 = window.codes.view(torch.uint8).numpy(), window.row0.numpy()
-            col0, cells, pooled = window.col0.numpy(), cell.numpy(), self._pooled.numpy()
-            single = self.encoding == "single"
+            arrays, cells, pooled = window.arrays(np.uint8), cell.numpy(), self._pooled.numpy()
+            geometry = global_map_numba.PoolGeometry(
+                (height, width), (off_row, off_col), scale, radius, span, self.encoding == "single"
+            )
             # a part that returns False leaves its rows alone; _refresh then redoes them all
             return all(
                 over_rows(
                     cells.shape[0],
-                    lambda rows: transform_kernels.refresh_global_map(
-                        codes[rows],
-                        row0[rows],
-                        col0[rows],
-                        cells[rows],
-                        (height, width),
-                        (off_row, off_col),
-                        scale,
-                        radius,
-                        span,
-                        single,
-                        pooled[rows],
+                    lambda rows: global_map_numba.refresh_global_map(
+                        rows_of(arrays, rows), cells[rows], geometry, pooled[rows]
                     ),
                 )
             )

@@ -32,10 +32,10 @@ kept between steps and refreshed only around the robot (:func:`refresh_field_blo
 costs about as much as the wavefront itself.
 
 These batched torch kernels are the reference and the CUDA path; on CPU,
-:class:`~explore.sim.field_state.FrontierField` runs the per-robot numba kernels of
-:mod:`explore.sim.field_kernels` instead, with identical results (the wavefront's
+:class:`~explore.transforms.field_state.FrontierField` runs the per-robot numba kernels of
+:mod:`explore.transforms.field_numba` instead, with identical results (the wavefront's
 sweep-by-sweep semantics included), and holds the per-row state as a
-:class:`~explore.sim.field_state.FieldState`.
+:class:`~explore.transforms.field_state.FieldState`.
 """
 
 import math

@@ -2,10 +2,10 @@
 
 :class:`FieldState` is what the field knows about each row after an observation: its frontier
 and traversable blocks and the geodesic distances of the wavefront
-(:mod:`explore.sim.frontier_field`). :class:`FrontierField` holds the settings (block size,
+(:mod:`explore.transforms.field_torch`). :class:`FrontierField` holds the settings (block size,
 frontier threshold, update radius) and updates a state after a reset or a step, either with
-the batched torch kernels of :mod:`explore.sim.frontier_field` (the reference; any device) or,
-on CPU where numba imports, with the per-robot kernels of :mod:`explore.sim.field_kernels`,
+the batched torch kernels of :mod:`explore.transforms.field_torch` (the reference; any device) or,
+on CPU, with the per-robot kernels of :mod:`explore.transforms.field_numba`,
 whose states and images are identical to the torch ones.
 
 Reading the distances elsewhere (a planner, a reward): ``state.distance[n, i, j]`` is the
@@ -24,7 +24,12 @@ import numpy as np
 import torch
 
 from explore.sim.egocentric import crop_offsets
-from explore.sim.frontier_field import (
+from explore.sim.geometry import disc_offsets
+from explore.sim.kernels import check_kernel, numba_serves, over_rows, rows_of
+from explore.sim.params import SimParams
+from explore.transforms import field_numba
+from explore.transforms.field_numba import BlockGrids, BlockRule, FlatField, RefreshSquare
+from explore.transforms.field_torch import (
     distance_at,
     field_blocks,
     field_distances,
@@ -35,14 +40,6 @@ from explore.sim.frontier_field import (
     refresh_window,
     sweeps_after_robot,
 )
-from explore.sim.geometry import disc_offsets
-from explore.sim.kernels import check_kernel, numba_serves, over_rows
-from explore.sim.params import SimParams
-
-try:  # the CPU kernels are optional: without numba every state is updated by torch
-    from explore.sim import field_kernels
-except ImportError:
-    field_kernels = None
 
 
 class FieldState(NamedTuple):
@@ -78,7 +75,7 @@ class FrontierField:
             change frontier cells (:meth:`step` refreshes only there); None recomputes the
             blocks from the whole belief.
         kernel: ``"torch"`` (the reference), ``"numba"`` (CPU only) or ``"auto"`` (numba on
-            CPU tensors when it imports, else torch).
+            CPU tensors, else torch).
     """
 
     def __init__(
@@ -96,12 +93,10 @@ class FrontierField:
         self.update_radius_cells = update_radius_cells
         self.kernel = kernel
         self._extra = sweeps_after_robot(params, block)
-        if field_kernels is not None:
-            self._half_width = field_kernels.disc_half_widths(
-                disc_offsets(params.robot_radius_cells)
-            )
-            crop = crop_offsets(params).flatten(1, 2).transpose(1, 2)  # [headings, 2, C * C]
-            self._crop = crop.to(torch.int32).contiguous().numpy()
+        half_width = field_numba.disc_half_widths(disc_offsets(params.robot_radius_cells))
+        self._rule = BlockRule(block, min_frontier_cells, half_width)
+        crop = crop_offsets(params).flatten(1, 2).transpose(1, 2)  # [headings, 2, C * C]
+        self._crop = crop.to(torch.int32).contiguous().numpy()
 
     def _numba(self, tensor: torch.Tensor) -> bool:
         """Whether the numba kernels update states of ``tensor``'s device."""
@@ -153,22 +148,19 @@ class FrontierField:
                 seen = belief.clone()
             else:
                 grids, old = belief.contiguous().numpy(), seen.numpy()
-                cell, first_np = self._pose_blocks(pose, frontier.shape)[0], first.numpy()
-                front, free = frontier.numpy(), traversable.numpy()
+                cell = self._pose_blocks(pose, frontier.shape)[0]
+                square = RefreshSquare(first.numpy(), span)
+                blocks = BlockGrids(frontier.numpy(), traversable.numpy())
                 over_rows(
                     len(grids),
-                    lambda rows: field_kernels.refresh_changed_blocks(
+                    lambda rows: field_numba.refresh_changed_blocks(
                         grids[rows],
                         old[rows],
                         cell[rows],
                         self.update_radius_cells,
-                        first_np[rows],
-                        span,
-                        front[rows],
-                        free[rows],
-                        self.block,
-                        self.min_frontier_cells,
-                        self._half_width,
+                        rows_of(square, rows),
+                        rows_of(blocks, rows),
+                        self._rule,
                     ),
                 )
         else:
@@ -186,14 +178,15 @@ class FrontierField:
 
     def distance_at(self, state: FieldState, pose: torch.Tensor) -> torch.Tensor:
         """``[N]`` float32 path length in blocks from each pose ``[N, 3]`` to the nearest
-        frontier over ``state``'s distances (:func:`~explore.sim.frontier_field.distance_at`)."""
+        frontier over ``state``'s distances
+        (:func:`~explore.transforms.field_torch.distance_at`)."""
         return self._distance_at(state.distance, pose)
 
     def image(
         self, state: FieldState, pose: torch.Tensor, map_shape: tuple[int, int]
     ) -> torch.Tensor:
         """The ``[N, 1, C, C]`` uint8 frontier-field image of ``state`` seen from the poses
-        ``[N, 3]`` (:func:`~explore.sim.frontier_field.field_image`); ``map_shape`` ``(H, W)``
+        ``[N, 3]`` (:func:`~explore.transforms.field_torch.field_image`); ``map_shape`` ``(H, W)``
         of the beliefs, cells."""
         if not self._numba(pose):
             return field_image(
@@ -203,26 +196,32 @@ class FrontierField:
         side = self.params.crop_cells
         image = torch.empty((num, 1, side, side), dtype=torch.uint8)
         cell, robot_block = self._pose_blocks(pose, state.frontier.shape)
-        distance, front = state.distance.view(num, -1).numpy(), state.frontier.view(num, -1).numpy()
-        heading, pixels = heading_index(pose, self.params).numpy(), image.view(num, -1).numpy()
-        shape, moves = (int(map_shape[0]), int(map_shape[1])), path_moves(self.params, self.block)
+        field = self._flat(state.frontier, state.traversable, state.distance)
+        robots = field_numba.Robots(robot_block, cell, heading_index(pose, self.params).numpy())
+        shape = (int(map_shape[0]), int(map_shape[1]))
+        geometry = field_numba.ImageGeometry(
+            self._crop, shape, blocks_w, self.block, path_moves(self.params, self.block)
+        )
+        pixels = image.view(num, -1).numpy()
         over_rows(
             num,
-            lambda rows: field_kernels.image_rows(
-                distance[rows],
-                front[rows],
-                robot_block[rows],
-                cell[rows],
-                heading[rows],
-                self._crop,
-                shape,
-                blocks_w,
-                self.block,
-                moves,
-                pixels[rows],
+            lambda rows: field_numba.image_rows(
+                rows_of(field, rows), rows_of(robots, rows), geometry, pixels[rows]
             ),
         )
         return image
+
+    @staticmethod
+    def _flat(
+        frontier: torch.Tensor, traversable: torch.Tensor, distance: torch.Tensor
+    ) -> FlatField:
+        """Numpy views of ``[N, h, w]`` blocks and distances, flattened to ``[N, h * w]``."""
+        num = len(frontier)
+        return FlatField(
+            frontier.view(num, -1).numpy(),
+            traversable.view(num, -1).numpy(),
+            distance.view(num, -1).numpy(),
+        )
 
     # ------------------------------------------------------------------ blocks
     def _full_blocks(self, belief: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -262,20 +261,14 @@ class FrontierField:
         first: np.ndarray,
         span: int,
     ) -> None:
-        """:func:`~explore.sim.field_kernels.refresh_blocks` on the tensors' memory."""
-        grids, front, free = belief.contiguous().numpy(), frontier.numpy(), traversable.numpy()
+        """:func:`~explore.transforms.field_numba.refresh_blocks` on the tensors' memory."""
+        grids = belief.contiguous().numpy()
+        blocks = BlockGrids(frontier.numpy(), traversable.numpy())
+        square = RefreshSquare(first, span)
         over_rows(
             len(rows),
-            lambda part: field_kernels.refresh_blocks(
-                grids,
-                rows[part],
-                first[part],
-                span,
-                front,
-                free,
-                self.block,
-                self.min_frontier_cells,
-                self._half_width,
+            lambda part: field_numba.refresh_blocks(
+                grids, rows[part], rows_of(square, part), blocks, self._rule
             ),
         )
 
@@ -295,21 +288,12 @@ class FrontierField:
         else:
             fits = state is not None and state.distance.shape == frontier.shape
             distance = state.distance if fits else torch.empty(frontier.shape, dtype=torch.float32)
-            num = len(frontier)
-            front, free = frontier.view(num, -1).numpy(), traversable.view(num, -1).numpy()
-            dist, robot_block = (
-                distance.view(num, -1).numpy(),
-                self._pose_blocks(pose, frontier.shape)[1],
-            )
+            field = self._flat(frontier, traversable, distance)
+            robot_block = self._pose_blocks(pose, frontier.shape)[1]
             over_rows(
-                num,
-                lambda rows: field_kernels.wavefront_rows(
-                    front[rows],
-                    free[rows],
-                    dist[rows],
-                    robot_block[rows],
-                    frontier.shape[2],
-                    self._extra,
+                len(frontier),
+                lambda rows: field_numba.wavefront_rows(
+                    rows_of(field, rows), robot_block[rows], frontier.shape[2], self._extra
                 ),
             )
         robot_distance = self._distance_at(distance, pose)
@@ -320,7 +304,7 @@ class FrontierField:
     ) -> tuple[np.ndarray, np.ndarray]:
         """``[N, 2]`` int64 cells and blocks of poses ``[N, 3]`` on a ``[N, h, w]`` grid."""
         pose = pose.contiguous().numpy()
-        return field_kernels.pose_blocks(pose, self.block, blocks_shape[1], blocks_shape[2])
+        return field_numba.pose_blocks(pose, self.block, blocks_shape[1], blocks_shape[2])
 
     def _distance_at(self, distance: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
         """:meth:`distance_at` over distances ``[N, h, w]`` float32."""
@@ -328,5 +312,5 @@ class FrontierField:
             return distance_at(distance, pose, self.block)
         blocks = self._pose_blocks(pose, distance.shape)[1]
         flat = distance.view(len(pose), -1).numpy()
-        at = field_kernels.distance_at_rows(flat, blocks, distance.shape[2])
+        at = field_numba.distance_at_rows(flat, blocks, distance.shape[2])
         return torch.from_numpy(at)
