@@ -11,7 +11,7 @@ Figures (one JSON object on stdout, progress on stderr):
   kernel (default ``auto``: the fused numba kernel on CPU); the composed envs below always use
   the default.
 * ``full_env``: the composed training env of ``configs/env/procedural.yaml`` (CatFrames,
-  GlobalMapTransform and APFRewardTransform on, ``apf.lambda_=1``) at B=256;
+  GlobalMapTransform and APFRewardTransform on, ``apf.enabled=true``) at B=256;
   ``full_env_frontier_field`` the same with the FrontierFieldTransform and its progress reward,
   ``full_env_planner_hint`` with the PlannerHintTransform too (``greedy_frontier``, the shipped
   policy's), ``full_env_nearest_hint`` with ``nearest_frontier`` as the hint's planner.
@@ -140,7 +140,7 @@ def bench_full_env(num: int, steps: int, device: str, overrides: tuple[str, ...]
     """Steps/s of the composed training env with the reference paper's transforms on, plus
     ``overrides``."""
     cfg = _train_config(
-        [f"env.num_envs={num}", "env.apf.lambda_=1.0", f"env.device={device}", *overrides]
+        [f"env.num_envs={num}", "env.apf.enabled=true", f"env.device={device}", *overrides]
     )
     env = make_env(cfg.env, procedural_mapset(64, seed=0), seed=0)
     seconds = _timed_steps(env, steps)

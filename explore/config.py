@@ -9,13 +9,16 @@ them: ``train.py``, ``eval.py``, :mod:`explore.agents.checkpoint` and the bench 
 
 Each numeric range (and each set of choices) is declared once, in the field's metadata
 (:func:`ranged`, :func:`one_of`); the values the simulator and the transforms check in their own
-constructors (``env.sim``: :class:`~explore.sim.params.SimParams`; ``env.frontier_field``,
-``env.planner_hint``, ``env.apf``, ``baselines``) are checked by building those objects once.
+constructors (``env.sim``: :class:`~explore.sim.params.SimParams`; the transforms' nodes
+``env.global_map``, ``env.frontier_field``, ``env.planner_hint``, ``env.apf``, made from their
+settings dataclasses in :data:`explore.transforms.TRANSFORMS`; ``baselines``) are checked by
+building those objects once.
 :func:`validate_train_config` and :func:`validate_eval_config` list every problem, one line
 each; :class:`CheckConfig` runs them when Hydra has composed the config, before it creates the
 run directory. :func:`upgrade_config` reads the config stored in an older checkpoint.
 """
 
+import copy
 import sys
 from collections.abc import Callable, Mapping
 from dataclasses import MISSING, dataclass, field, fields, is_dataclass, make_dataclass
@@ -31,15 +34,10 @@ from omegaconf.errors import OmegaConfBaseException
 from explore.baselines import make_baseline
 from explore.maps import SOURCES
 from explore.maps.houseexpo import GET_HOUSEEXPO, ID_LISTS
-from explore.pipeline import (
-    HINT_PLANNERS,
-    make_apf_reward,
-    make_frontier_field,
-    make_planner_hint,
-)
+from explore.registry import Entry
 from explore.sim.kernels import KERNELS
 from explore.sim.params import SimParams
-from explore.transforms.global_map import ENCODINGS
+from explore.transforms import TRANSFORMS, EnvParts, observed_fields
 
 #: field metadata key of a setting's :class:`Range` or :class:`OneOf`
 CHECK = "check"
@@ -102,48 +100,19 @@ def one_of(default: str, choices: Any) -> Any:
 
 
 # ------------------------------------------------------------------------------ env group
-@dataclass
-class FrontierFieldConfig:
-    """Ours: the way to the nearest frontier (``FrontierFieldTransform``, which checks the
-    ranges of these values itself)."""
-
-    enabled: bool = False
-    block: int = 4
-    """planning block side, cells (0.25 m at the houseexpo preset)"""
-    min_frontier_cells: int = 2
-    """frontier cells a block needs to count"""
-    progress_coef: float = 0.0
-    """reward += coef * metres the step shortened the way to a frontier"""
+ENABLED_BY_DEFAULT = ("global_map",)
+"""The transforms of :data:`~explore.transforms.TRANSFORMS` the default env has: the
+reference paper's global observation."""
 
 
-@dataclass
-class PlannerHintConfig:
-    """Ours: what nearest-frontier exploration would do (``PlannerHintTransform``; its planner,
-    ``NearestFrontierPolicy``, checks the ranges of these values itself)."""
-
-    enabled: bool = False
-    planner: str = one_of("greedy_frontier", HINT_PLANNERS)
-    """the planner whose action is shown: greedy_frontier (the shipped policy's) or one of the
-    planners over real moves, with its default settings"""
-    block: int = 4
-    """greedy_frontier's block side, cells"""
-    min_cluster_cells: int = 8
-    """smallest frontier cluster worth a visit, cells"""
-
-
-@dataclass
-class APFConfig:
-    """The reference paper's artificial-potential-field reward, eqs 6-9 (``APFRewardTransform``,
-    which checks ``xi`` itself)."""
-
-    lambda_: float = ranged(0.0, 0.0)
-    """weight of the APF reward; 0 turns it off"""
-    theta: float = ranged(1.0, 0.0)
-    """eqs 6-7: attraction weight (per m^2), E = theta d^2(p, goal) + beta / (d^2(p, o) + xi)"""
-    beta: float = ranged(1.0, 0.0)
-    """repulsion weight (m^2)"""
-    xi: float = 0.1
-    """repulsion softening (m^2), keeps E finite at an obstacle"""
+def transform_node(entry: Entry) -> type:
+    """The ``env.<name>`` config node of a registered transform: ``enabled`` and the fields of
+    its settings dataclass, with their defaults (the settings check their own ranges)."""
+    settings = [(f.name, f.type, field(default=f.default)) for f in fields(entry.settings)]
+    enabled = ("enabled", bool, field(default=entry.name in ENABLED_BY_DEFAULT))
+    name = "".join(part.capitalize() for part in entry.name.split("_")) + "Config"
+    doc = f"``env.{entry.name}``: {entry.settings.__doc__.splitlines()[0]}"
+    return make_dataclass(name, [enabled, *settings], namespace={"__doc__": doc})
 
 
 SimConfig = make_dataclass(
@@ -154,9 +123,8 @@ SimConfig = make_dataclass(
 
 
 @dataclass
-class EnvConfig:
-    """``configs/env/``: map source, the composed env (``explore.pipeline.make_env``) and the
-    simulator."""
+class EnvSettings:
+    """The settings of ``configs/env/`` that are not a transform's."""
 
     source: str = one_of("procedural", SOURCES)
     """procedural | houseexpo"""
@@ -187,30 +155,39 @@ class EnvConfig:
     """episode budget (StepCounter)"""
     frames: int = ranged(4, 1)
     """egocentric frames stacked (CatFrames)"""
-    global_map: bool = True
-    """the reference paper's global observation (GlobalMapTransform)"""
-    global_encoding: str = one_of("single", ENCODINGS)
-    """single (1 channel) | layers (4 channels)"""
-    frontier_field: FrontierFieldConfig = field(default_factory=FrontierFieldConfig)
-    planner_hint: PlannerHintConfig = field(default_factory=PlannerHintConfig)
-    apf: APFConfig = field(default_factory=APFConfig)
-    sim: SimConfig = field(default_factory=SimConfig)
+
+
+TRANSFORM_CONFIGS = {name: transform_node(entry) for name, entry in TRANSFORMS.items()}
+"""The config node type of each registered transform, by name."""
+
+EnvConfig = make_dataclass(
+    "EnvConfig",
+    [
+        *((name, node, field(default_factory=node)) for name, node in TRANSFORM_CONFIGS.items()),
+        ("sim", SimConfig, field(default_factory=SimConfig)),
+    ],
+    bases=(EnvSettings,),
+    namespace={
+        "__doc__": "``configs/env/``: map source, the composed env (``explore.pipeline."
+        "make_env``): one node per transform of ``explore.transforms.TRANSFORMS``, and the "
+        "simulator."
+    },
+)
 
 
 # ------------------------------------------------------------------- training groups
-#: the ``env`` entries that decide what the Q-network observes (checkpoints must agree on them)
 OBSERVATION_SETTINGS = (
     "frames",
-    "global_map",
-    "global_encoding",
-    "frontier_field.enabled",
-    "frontier_field.block",
-    "frontier_field.min_frontier_cells",
-    "planner_hint.enabled",
-    "planner_hint.planner",
-    "planner_hint.block",
-    "planner_hint.min_cluster_cells",
+    *(
+        key
+        for name, entry in TRANSFORMS.items()
+        if observed_fields(entry.settings)
+        for key in (f"{name}.enabled", *(f"{name}.{f}" for f in observed_fields(entry.settings)))
+    ),
 )
+"""The ``env`` entries that decide what the Q-network observes (checkpoints must agree on
+them): the stacked frames, and of each transform that adds an image its switch and the
+settings its dataclass marks observed (:func:`explore.transforms.common.observed`)."""
 
 
 @dataclass
@@ -599,15 +576,18 @@ def _houseexpo_problems(cfg: DictConfig, id_keys: tuple[str, ...]) -> list[str]:
 
 
 def _env_problems(env: DictConfig) -> list[str]:
-    """What the transforms and the simulator refuse, and settings that need one another."""
+    """What the transforms (their settings and constructors) and the simulator refuse, and
+    settings that need one another."""
     params = _sim_params(env)
     if isinstance(params, str):
         return [params]
+    parts = EnvParts(params)
     problems = _built_problems(
         {
-            "env.frontier_field": lambda: make_frontier_field(env, params),
-            "env.planner_hint": lambda: make_planner_hint(env, params),
-            "env.apf": lambda: make_apf_reward(env, params),
+            f"env.{name}": lambda name=name: TRANSFORMS.build(
+                name, parts, **{k: v for k, v in env[name].items() if k != "enabled"}
+            )
+            for name in TRANSFORMS
         }
     )
     field_ = env.frontier_field
@@ -760,11 +740,36 @@ IMPLICIT_BEFORE = {
     "loss": {"demo_weight": 0.0},
 }
 
+RENAMED_KEYS = {
+    "env.global_map": "env.global_map.enabled",
+    "env.global_encoding": "env.global_map.encoding",
+}
+"""Keys of older configs and where they live now. An older ``env.apf.lambda_`` stays, and its
+run had ``env.apf.enabled`` where it was > 0 (the APF term was off at 0)."""
+
+
+def _renamed(stored: Mapping[str, Any]) -> dict[str, Any]:
+    """``stored`` (plain data) with the keys of :data:`RENAMED_KEYS` moved to their new place
+    and ``env.apf.enabled`` set from an older ``lambda_``."""
+    config = copy.deepcopy(dict(stored))
+    env = config.get("env")
+    if not isinstance(env, dict):
+        return config
+    if isinstance(env.get("global_map"), bool):
+        env["global_map"] = {"enabled": env["global_map"]}
+    if "global_encoding" in env:
+        env.setdefault("global_map", {})["encoding"] = env.pop("global_encoding")
+    apf = env.get("apf")
+    if isinstance(apf, dict) and "lambda_" in apf and "enabled" not in apf:
+        apf["enabled"] = apf["lambda_"] > 0
+    return config
+
 
 def upgrade_config(stored: Mapping[str, Any]) -> DictConfig:
     """The train config of a checkpoint as this version reads it.
 
-    ``stored`` (a checkpoint's ``"config"``, plain data) is merged onto the schema's defaults
+    ``stored`` (a checkpoint's ``"config"``, plain data) has the keys of an older schema moved
+    to their new place (:data:`RENAMED_KEYS`), then is merged onto the schema's defaults
     (:class:`TrainConfig`) and :data:`IMPLICIT_BEFORE`, the values a run made before a setting
     existed had in effect (no frontier field, no planner hint, no action mask, no margin loss,
     Nature DQN's convolution kernels), whatever today's defaults are. Every setting is then
@@ -775,6 +780,6 @@ def upgrade_config(stored: Mapping[str, Any]) -> DictConfig:
             type.
     """
     try:
-        return OmegaConf.merge(OmegaConf.structured(TrainConfig), IMPLICIT_BEFORE, stored)
+        return OmegaConf.merge(OmegaConf.structured(TrainConfig), IMPLICIT_BEFORE, _renamed(stored))
     except OmegaConfBaseException as error:
         raise ConfigError(f"stored config does not fit the schema: {error}") from None

@@ -1,19 +1,21 @@
 """``make_env(cfg)``: the reference paper's training env, composed from TorchRL transforms.
 
 ``GridExplorerEnv`` -> ``StepCounter(max_steps)`` -> ``RewardSum`` (``episode_reward``: the
-area explored so far, m^2) -> ``CatFrames(frames)`` over ``local_map``
--> ``GlobalMapTransform`` (if ``global_map``) -> ``FrontierFieldTransform`` (if
-``frontier_field.enabled``) -> ``PlannerHintTransform`` (if ``planner_hint.enabled``)
--> ``APFRewardTransform`` (if ``apf.lambda_ > 0``)
--> ``CatTensors`` into ``observation [B, frames + C, 64, 64]`` uint8 -> ``ExcludeTransform`` of the
-full-size ``belief`` and the intermediate images, so nothing that stores transitions ever holds a
-full map.
+area explored so far, m^2) -> ``CatFrames(frames)`` over ``local_map`` -> each transform of
+:data:`explore.transforms.TRANSFORMS` whose ``env.<name>.enabled`` is set, in the registry's
+order (``GlobalMapTransform``, ``FrontierFieldTransform``, ``PlannerHintTransform``,
+``APFRewardTransform``) -> ``RewardTermsSum`` (``reward`` += the enabled transforms' weighted
+terms: the frontier progress, the APF's ``R_e``) -> ``CatTensors`` of their images into
+``observation [B, frames + C, 64, 64]`` uint8 -> ``ExcludeTransform`` of the full-size
+``belief`` and the intermediate images, so nothing that stores transitions ever holds a full
+map.
 
-The reference paper's three variants are one switch each: baseline (``global_map=false``,
-``apf.lambda_=0``), + global observation (``global_map=true``), + APF reward (``apf.lambda_>0``);
-ours adds the frontier field (``frontier_field.enabled=true``), the way to the nearest frontier,
-and the planner hint (``planner_hint.enabled=true``), what nearest-frontier exploration would
-do, whose action (``planner_action``) stays in the output for the margin loss.
+The reference paper's three variants are one switch each: baseline
+(``global_map.enabled=false``), + global observation (``global_map.enabled=true``, the
+default), + APF reward (``apf.enabled=true``); ours adds the frontier field
+(``frontier_field.enabled=true``), the way to the nearest frontier, and the planner hint
+(``planner_hint.enabled=true``), what nearest-frontier exploration would do, whose action
+(``planner_action``) stays in the output for the margin loss.
 """
 
 import logging
@@ -34,17 +36,12 @@ from torchrl.envs import (
     TransformedEnv,
 )
 
-from explore.baselines import NearestFrontierPolicy, make_baseline
 from explore.contract import (
     BELIEF_KEY,
     EPISODE_REWARD_KEY,
-    FRONTIER_FIELD_KEY,
-    GLOBAL_MAP_KEY,
     LOCAL_FRAMES_KEY,
     LOCAL_MAP_KEY,
     OBSERVATION_KEY,
-    PLANNER_ACTION_KEY,
-    PLANNER_HINT_KEY,
 )
 from explore.envs.grid_explorer import GridExplorerEnv
 from explore.maps import MapSet, make_mapset, read_ids
@@ -52,12 +49,7 @@ from explore.maps.mapset import preview_names
 from explore.sim.frontier import update_radius_for
 from explore.sim.params import SimParams
 from explore.sim.word_window import WordWindowCache
-from explore.transforms import (
-    APFRewardTransform,
-    FrontierFieldTransform,
-    GlobalMapTransform,
-    PlannerHintTransform,
-)
+from explore.transforms import TRANSFORMS, EnvParts, RewardTermsSum
 
 logger = logging.getLogger(__name__)
 
@@ -139,101 +131,43 @@ def make_maps(cfg: DictConfig, which: str = "train") -> MapSet:
     return load_maps(cfg, cfg.num_maps, cfg.map_seed, id_file=cfg.id_file, exclude_ids=held_out)
 
 
-def make_frontier_field(
-    cfg: DictConfig, params: SimParams, update_radius_cells: int | None = None
-) -> FrontierFieldTransform:
-    """The ``env.frontier_field`` transform (incremental with ``update_radius_cells``)."""
-    field = cfg.frontier_field
-    return FrontierFieldTransform(
-        params,
-        block=field.block,
-        min_frontier_cells=field.min_frontier_cells,
-        update_radius_cells=update_radius_cells,
-        progress_coef=field.progress_coef,
-        out_key=FRONTIER_FIELD_KEY,
-    )
+def env_parts(params: SimParams) -> EnvParts:
+    """What the env's transforms are built from: incremental updates over one shared
+    :class:`~explore.sim.word_window.WordWindowCache` (the global map and the APF tracker read
+    the same cells after each step)."""
+    return EnvParts(params, update_radius_for(params), WordWindowCache())
 
 
-#: planners ``env.planner_hint.planner`` can name (``explore.baselines`` names)
-HINT_PLANNERS = ("greedy_frontier", "nearest_frontier", "info_gain_frontier", "explore_lite")
-
-
-def make_planner_hint(cfg: DictConfig, params: SimParams) -> PlannerHintTransform:
-    """The ``env.planner_hint`` transform: ``planner_hint.planner`` next to the env
-    (``greedy_frontier`` with ``block`` and ``min_cluster_cells``; a planner over real moves
-    with its tuned defaults, and ``min_cluster_cells`` but for ``explore_lite``)."""
-    hint = cfg.planner_hint
-    if hint.planner == "greedy_frontier":
-        planner = NearestFrontierPolicy(
-            params, block=hint.block, min_cluster_cells=hint.min_cluster_cells
-        )
-    elif hint.planner == "explore_lite":  # it sizes frontiers by its min_frontier_size_m
-        planner = make_baseline(hint.planner, params)
-    else:
-        planner = make_baseline(hint.planner, params, min_cluster_cells=hint.min_cluster_cells)
-    return PlannerHintTransform(
-        params, planner, out_key=PLANNER_HINT_KEY, action_key=PLANNER_ACTION_KEY
-    )
-
-
-def make_apf_reward(
-    cfg: DictConfig,
-    params: SimParams,
-    update_radius_cells: int | None = None,
-    word_windows: WordWindowCache | None = None,
-) -> APFRewardTransform:
-    """The ``env.apf`` reward transform (the reference paper's eqs 6-9)."""
-    apf = cfg.apf
-    return APFRewardTransform(
-        theta=apf.theta,
-        beta=apf.beta,
-        xi=apf.xi,
-        lambda_=apf.lambda_,
-        cell_size_m=params.cell_size_m,
-        sim_params=params,
-        update_radius_cells=update_radius_cells,
-        word_windows=word_windows,
-    )
+def build_transform(name: str, cfg: DictConfig, parts: EnvParts) -> Transform:
+    """The transform ``name`` of :data:`~explore.transforms.TRANSFORMS` from its
+    ``cfg[name]`` node (its settings; ``enabled`` is not one)."""
+    values = {key: value for key, value in cfg[name].items() if key != "enabled"}
+    return TRANSFORMS.build(name, parts, **values)
 
 
 def observation_transforms(cfg: DictConfig, params: SimParams) -> tuple[list[Transform], list]:
-    """The transforms of ``cfg`` that write the Q-network's images or shape the reward, in
-    order, and the keys of the images they write (the ``observation``'s channels, in order).
-
-    One :class:`~explore.sim.word_window.WordWindowCache` is shared by the global map and the
-    APF tracker, which read the same cells after each step.
-    """
-    radius = update_radius_for(params)
-    word_windows = WordWindowCache()
+    """The transforms of ``cfg`` that write the Q-network's images or reward terms, in order
+    (the registry's, then one :class:`~explore.transforms.RewardTermsSum` of every term), and
+    the keys of the images they write (the ``observation``'s channels, in order)."""
+    parts = env_parts(params)
     transforms: list[Transform] = [
         CatFrames(N=cfg.frames, dim=-3, in_keys=[LOCAL_MAP_KEY], out_keys=[LOCAL_FRAMES_KEY])
     ]
-    images = [LOCAL_FRAMES_KEY]
-    if cfg.global_map:
-        transforms.append(
-            GlobalMapTransform(
-                size=params.crop_cells,
-                encoding=cfg.global_encoding,
-                update_radius_cells=radius,
-                out_key=GLOBAL_MAP_KEY,
-                word_windows=word_windows,
-            )
-        )
-        images.append(GLOBAL_MAP_KEY)
-    if cfg.frontier_field.enabled:
-        transforms.append(make_frontier_field(cfg, params, radius))
-        images.append(FRONTIER_FIELD_KEY)
-    if cfg.planner_hint.enabled:
-        transforms.append(make_planner_hint(cfg, params))
-        images.append(PLANNER_HINT_KEY)
-    if cfg.apf.lambda_ > 0:
-        transforms.append(make_apf_reward(cfg, params, radius, word_windows))
+    images, terms = [LOCAL_FRAMES_KEY], {}
+    for name in TRANSFORMS:
+        if cfg[name].enabled:
+            transform = build_transform(name, cfg, parts)
+            transforms.append(transform)
+            images += transform.image_keys
+            terms.update(transform.reward_terms)
+    if terms:
+        transforms.append(RewardTermsSum(terms))
     return transforms, images
 
 
 def planner_hint_channel(cfg: DictConfig) -> int | None:
-    """The planner hint's channel in ``observation``: the last one (it is the last image
-    :func:`observation_transforms` adds), or None without the hint."""
+    """The planner hint's channel in ``observation``: the last one (the hint is the last
+    image transform of :data:`~explore.transforms.TRANSFORMS`), or None without the hint."""
     return -1 if cfg.planner_hint.enabled else None
 
 
@@ -276,7 +210,7 @@ def eval_env_config(env_cfg: DictConfig, steps: int) -> DictConfig:
     """``env_cfg`` for evaluation: no early termination, no reward shaping, a ``steps`` budget."""
     env = OmegaConf.to_container(env_cfg, resolve=True)
     env["sim"]["coverage_threshold"] = None
-    env["apf"]["lambda_"] = 0.0
+    env["apf"]["enabled"] = False
     env["frontier_field"]["progress_coef"] = 0.0
     env["max_steps"] = steps
     return OmegaConf.create(env)

@@ -1,15 +1,40 @@
 """TorchRL transforms over the key contract (``belief``, ``pose``): usable on any env that
-writes these keys (see :mod:`explore.contract`)."""
+writes these keys (see :mod:`explore.contract`).
 
-from explore.transforms.apf import APFRewardTransform
-from explore.transforms.frontier_field import FrontierFieldTransform
-from explore.transforms.global_map import LAYERS, GlobalMapTransform
-from explore.transforms.planner_hint import PlannerHintTransform
+:data:`TRANSFORMS` knows the optional transforms of the training env by name, each with its
+settings dataclass; :func:`explore.pipeline.make_env` builds the enabled ones in this order
+(``factory(EnvParts, settings)``), and :mod:`explore.config` makes one ``env.<name>`` node of
+each (its settings and ``enabled``). Their reward terms are added by one
+:class:`RewardTermsSum`.
+"""
+
+from explore.registry import Registry
+from explore.transforms.apf import APFRewardTransform, APFSettings
+from explore.transforms.common import EnvParts, observed_fields
+from explore.transforms.frontier_field import FrontierFieldSettings, FrontierFieldTransform
+from explore.transforms.global_map import LAYERS, GlobalMapSettings, GlobalMapTransform
+from explore.transforms.planner_hint import PlannerHintSettings, PlannerHintTransform
+from explore.transforms.reward_terms import RewardTermsSum
+
+TRANSFORMS = Registry("transform")
+"""The training env's optional transforms, in pipeline order (images in observation order)."""
+TRANSFORMS.register("global_map", GlobalMapTransform.for_env, GlobalMapSettings)
+TRANSFORMS.register("frontier_field", FrontierFieldTransform.for_env, FrontierFieldSettings)
+TRANSFORMS.register("planner_hint", PlannerHintTransform.for_env, PlannerHintSettings)
+TRANSFORMS.register("apf", APFRewardTransform.for_env, APFSettings)
 
 __all__ = [
     "LAYERS",
+    "TRANSFORMS",
     "APFRewardTransform",
+    "APFSettings",
+    "EnvParts",
+    "FrontierFieldSettings",
     "FrontierFieldTransform",
+    "GlobalMapSettings",
     "GlobalMapTransform",
+    "PlannerHintSettings",
     "PlannerHintTransform",
+    "RewardTermsSum",
+    "observed_fields",
 ]

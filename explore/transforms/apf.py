@@ -6,14 +6,16 @@ obstacle cell nearest to ``p``:
 
 * eqs 6-7, the potential: ``E(p) = theta * d^2(p, g) + beta / (d^2(p, o(p)) + xi)``;
 * eq 8, each action's drop in potential: ``delta(a) = E(p_t) - E(p_{t+1} | a)``;
-* eq 9, the shaping reward: ``R_e = softmax_a(delta)[a_t]`` at the action performed;
-* the reward becomes ``reward + lambda_ * R_e`` (``lambda_ = 0`` leaves it unchanged), and
-  ``R_e`` is also written under ``out_key`` (``"apf_reward"``, ``[*B, 1]`` float32).
+* eq 9, the shaping term: ``R_e = softmax_a(delta)[a_t]`` at the action performed, written under
+  ``out_key`` (``"apf_reward"``, ``[*B, 1]`` float32);
+* the reward becomes ``reward + lambda_ * R_e``: the transform declares that term
+  (:attr:`APFRewardTransform.reward_terms`) and
+  :class:`~explore.transforms.reward_terms.RewardTermsSum` adds it, with the other terms, in
+  one place (:func:`explore.pipeline.make_env` puts one at the end of its transforms).
 
 Choices:
 
-* **no frontier** (no cluster of at least ``min_cluster_size`` cells): ``R_e = 0``, so the
-  reward is the env's reward alone;
+* **no frontier** (no cluster of at least ``min_cluster_size`` cells): ``R_e = 0``;
 * **obstacle distance**: to the centre of the nearest ``OCCUPIED`` belief cell, searched within
   ``obstacle_radius_m``; farther (or no) obstacles count as at ``obstacle_radius_m`` (the
   repulsion's influence radius);
@@ -26,16 +28,20 @@ Choices:
 
 State: with ``update_radius_cells`` set (e.g. :func:`explore.sim.frontier.update_radius_for`
 for :class:`~explore.envs.GridExplorerEnv`), a
-:class:`~explore.transforms.frontier_tracker.FrontierTracker` keeps each row's frontier blocks and refreshes only around the robot (reading the step's
-shared :class:`~explore.sim.word_window.WordWindowCache` where one is handed to
-``word_windows``); the ``delta`` of every new observation is computed when it arrives (reset
-or step) and used at the next step. The blocks and the ``delta`` are registered buffers. ``None``
-(default) recomputes everything from the root tensordict at each step (any env). ``forward`` on
-a bare tensordict is stateless: it reads ``belief``, ``pose`` and ``action`` at the root and
-``("next", "reward")``, and writes ``("next", "reward")`` and ``("next", out_key)``.
+:class:`~explore.transforms.frontier_tracker.FrontierTracker` keeps each row's frontier
+blocks and refreshes only around the robot (reading the step's shared
+:class:`~explore.sim.word_window.WordWindowCache` where one is handed to ``word_windows``);
+the ``delta`` of every new observation is computed when it arrives (reset or step) and used
+at the next step. The blocks and the ``delta`` are registered buffers. ``None`` (default)
+recomputes everything from the root tensordict at each step (any env).
+
+Like TorchRL's own reward transforms, ``forward`` on a bare tensordict reads the step's keys
+at its root: ``belief``, ``pose`` and ``action`` of time ``t``, and writes ``out_key`` there
+(statelessly), so it also runs in ``Compose``, in front of a model and in a replay buffer.
 """
 
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from functools import partial
 
 import torch
@@ -43,13 +49,13 @@ from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite
 
 from explore.contract import APF_REWARD_KEY, BELIEF_KEY, OCCUPIED, POSE_KEY
-from explore.sim.frontier import gather_cells
+from explore.sim.frontier import check_connectivity, gather_cells
 from explore.sim.kernels import check_kernel, numba_serves, over_rows
 from explore.sim.motion import candidate_poses
 from explore.sim.params import SimParams
 from explore.sim.word_window import WordWindowCache
 from explore.transforms import apf_numba
-from explore.transforms.common import BeliefTransform
+from explore.transforms.common import BeliefTransform, EnvParts, check_range, make_settings
 from explore.transforms.frontier_tracker import FrontierTracker
 
 
@@ -105,27 +111,53 @@ def nearest_obstacle_dist2(
     return dist2.clamp_(max=radius_cells**2).view(num, count)
 
 
+@dataclass
+class APFSettings:
+    """The artificial-potential-field reward, eqs 6-9 (``env.apf``); none shapes the
+    observation."""
+
+    lambda_: float = 1.0
+    """weight of R_e in the reward"""
+    theta: float = 1.0
+    """eqs 6-7: attraction weight (per m^2), E = theta d^2(p, goal) + beta / (d^2(p, o) + xi)"""
+    beta: float = 1.0
+    """repulsion weight (m^2)"""
+    xi: float = 0.1
+    """repulsion softening (m^2), keeps E finite at an obstacle"""
+    min_cluster_size: int = 8
+    """smallest frontier cluster that can be the goal, cells"""
+    cluster_block: int = 8
+    """block side of the clustering grid, cells (1: exact 8-connectivity)"""
+    obstacle_radius_m: float = 1.0
+    """influence radius of the repulsion, m"""
+    connectivity: int = 4
+    """4 or 8, the frontier test's neighbourhood"""
+
+    def __post_init__(self) -> None:
+        for name in ("lambda_", "theta", "beta"):
+            check_range(name, getattr(self, name), 0.0)
+        for name in ("xi", "obstacle_radius_m"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        check_range("min_cluster_size", self.min_cluster_size, 1)
+        check_range("cluster_block", self.cluster_block, 1)
+        check_connectivity(self.connectivity)
+
+
 class APFRewardTransform(BeliefTransform):
-    """Add the artificial-potential-field reward ``lambda_ * R_e`` (see the module docstring).
+    """Write the artificial-potential-field term ``R_e`` of the reward ``reward + lambda_ *
+    R_e`` (see the module docstring).
 
     Args:
-        theta: attraction weight (per m^2).
-        beta: repulsion weight (m^2).
-        xi: repulsion softening (m^2), keeps ``E`` finite at an obstacle.
-        lambda_: weight of ``R_e`` in the reward; 0 turns the shaping off.
+        settings: the potential's weights, the goal's clusters, the weight ``lambda_`` of
+            ``R_e`` (:class:`APFSettings`); or pass its fields as keywords over its defaults.
         cell_size_m: cell side in metres (distances are taken in metres).
-        min_cluster_size: smallest frontier cluster that can be the goal, in cells.
-        cluster_block: block side (cells) of the clustering grid
-            (:class:`~explore.transforms.frontier_tracker.FrontierTracker`; 1 is exact
-            8-connectivity).
-        obstacle_radius_m: influence radius of the repulsion (metres).
         candidate_poses_fn: ``pose [*B, 3] -> [*B, A, 3]`` next pose per action; default the
             kinematics of ``sim_params``.
         sim_params: motion parameters of the default candidates (default: ``houseexpo``).
         update_radius_cells: see the module docstring; None recomputes each step.
-        connectivity: 4 or 8, the frontier test's neighbourhood.
-        in_keys: ``(belief_key, pose_key, action_key, reward_key)``.
-        out_key: where ``R_e`` goes (in ``"next"``).
+        in_keys: ``(belief_key, pose_key, action_key)``.
+        out_key: where ``R_e`` goes.
         word_windows: the env step's shared
             :class:`~explore.sim.word_window.WordWindowCache` (for the tracker's 8-cell
             blocks); None (default) computes the window alone.
@@ -138,7 +170,7 @@ class APFRewardTransform(BeliefTransform):
         >>> import torch
         >>> from tensordict import TensorDict
         >>> from explore.contract import FORWARD, FREE, UNKNOWN
-        >>> from explore.transforms import APFRewardTransform
+        >>> from explore.transforms import APFRewardTransform, APFSettings, RewardTermsSum
         >>> belief = torch.full((2, 128, 128), UNKNOWN, dtype=torch.uint8)
         >>> belief[:, 32:96, 32:96] = FREE
         >>> pose = torch.tensor([[64.5, 64.5, 0.0], [40.5, 40.5, 1.57]])
@@ -147,65 +179,86 @@ class APFRewardTransform(BeliefTransform):
         ...         "belief": belief,
         ...         "pose": pose,
         ...         "action": torch.full((2,), FORWARD),
-        ...         "next": {"reward": torch.zeros(2, 1)},
+        ...         "reward": torch.zeros(2, 1),
         ...     },
         ...     batch_size=[2],
         ... )
-        >>> transform = APFRewardTransform(lambda_=0.5)
+        >>> transform = APFRewardTransform(APFSettings(lambda_=0.5))
         >>> transform  # doctest: +NORMALIZE_WHITESPACE
         APFRewardTransform(theta=1.0, beta=1.0, xi=0.1, lambda_=0.5, cell_size_m=0.0625,
             min_cluster_size=8, cluster_block=8, obstacle_radius_m=1.0,
             update_radius_cells=None, connectivity=4, kernel='auto',
-            in_keys=['belief', 'pose', 'action', 'reward'], out_keys=['reward', 'apf_reward'])
-        >>> r_e = transform(td)["next", "apf_reward"]
+            in_keys=['belief', 'pose', 'action'], out_keys=['apf_reward'])
+        >>> r_e = transform(td)["apf_reward"]
         >>> r_e.shape, bool(((r_e >= 0) & (r_e <= 1)).all())
         (torch.Size([2, 1]), True)
-        >>> torch.equal(td["next", "reward"], 0.5 * r_e)
+        >>> transform.reward_terms
+        {'apf_reward': 0.5}
+        >>> summed = RewardTermsSum(transform.reward_terms)(td)["reward"]
+        >>> torch.equal(summed, 0.5 * r_e)
         True
     """
 
     def __init__(
         self,
-        theta: float = 1.0,
-        beta: float = 1.0,
-        xi: float = 0.1,
-        lambda_: float = 1.0,
+        settings: APFSettings | None = None,
+        *,
         cell_size_m: float = 0.0625,
-        min_cluster_size: int = 8,
-        cluster_block: int = 8,
-        obstacle_radius_m: float = 1.0,
         candidate_poses_fn: Callable[[torch.Tensor], torch.Tensor] | None = None,
         sim_params: SimParams | None = None,
         update_radius_cells: int | None = None,
-        connectivity: int = 4,
-        in_keys: Sequence = (BELIEF_KEY, POSE_KEY, "action", "reward"),
+        in_keys: Sequence = (BELIEF_KEY, POSE_KEY, "action"),
         out_key: str = APF_REWARD_KEY,
         word_windows: WordWindowCache | None = None,
         kernel: str = "auto",
+        **values,
     ) -> None:
+        settings = make_settings(APFSettings, settings, values)
         check_kernel(kernel)
-        if len(in_keys) != 4:
-            raise ValueError(f"in_keys must be (belief, pose, action, reward) keys, got {in_keys}")
-        if cell_size_m <= 0 or obstacle_radius_m <= 0 or xi <= 0:
-            raise ValueError("cell_size_m, obstacle_radius_m and xi must be > 0")
-        super().__init__(in_keys=list(in_keys), out_keys=[in_keys[3], out_key])
-        self.theta, self.beta, self.xi, self.lambda_ = theta, beta, xi, lambda_
+        if len(in_keys) != 3:
+            raise ValueError(f"in_keys must be (belief, pose, action) keys, got {in_keys}")
+        if cell_size_m <= 0:
+            raise ValueError(f"cell_size_m must be > 0, got {cell_size_m}")
+        super().__init__(in_keys=list(in_keys), out_keys=[out_key])
+        self.theta, self.beta, self.xi = settings.theta, settings.beta, settings.xi
+        self.lambda_ = settings.lambda_
         self.cell_size_m = cell_size_m
-        self.min_cluster_size = min_cluster_size
-        self.obstacle_radius_m = obstacle_radius_m
-        self.obstacle_radius_cells = obstacle_radius_m / cell_size_m
+        self.min_cluster_size = settings.min_cluster_size
+        self.obstacle_radius_m = settings.obstacle_radius_m
+        self.obstacle_radius_cells = settings.obstacle_radius_m / cell_size_m
         if candidate_poses_fn is None:
             candidate_poses_fn = partial(candidate_poses, params=sim_params or SimParams())
         self.candidate_poses_fn = candidate_poses_fn
         self.update_radius_cells = update_radius_cells
         self.kernel = kernel
         self._tracker = FrontierTracker(
-            cluster_block, connectivity, update_radius_cells, word_windows, kernel
+            settings.cluster_block,
+            settings.connectivity,
+            update_radius_cells,
+            word_windows,
+            kernel,
         )
         # per row, prepared when an observation arrives: delta [N, A] (eq 8), found [N] bool
         self._delta: torch.Tensor | None
         self._found: torch.Tensor | None
         self._register_state("_delta", "_found")
+
+    @classmethod
+    def for_env(cls, env: EnvParts, settings: APFSettings) -> "APFRewardTransform":
+        """The transform of a composed env: its cells and moves, incremental, sharing the
+        window."""
+        return cls(
+            settings,
+            cell_size_m=env.params.cell_size_m,
+            sim_params=env.params,
+            update_radius_cells=env.update_radius_cells,
+            word_windows=env.word_windows,
+        )
+
+    @property
+    def reward_terms(self) -> dict:
+        """``R_e`` with its weight ``lambda_``."""
+        return {self.out_keys[0]: self.lambda_}
 
     def _settings(self) -> dict:
         return {
@@ -280,22 +333,12 @@ class APFRewardTransform(BeliefTransform):
             f"[*B, A] one-hot with *B = {tuple(batch_shape)}, got shape {shape}"
         )
 
-    def _add(
-        self, next_tensordict: TensorDictBase, r_e: torch.Tensor, batch_shape: torch.Size
-    ) -> None:
-        reward_key = self.in_keys[3]
-        reward = next_tensordict.get(reward_key, None)
-        if reward is None:
-            raise KeyError(f"{type(self).__name__}: ('next', {reward_key!r}) not found")
-        if tuple(reward.shape) != (*batch_shape, 1) or not reward.dtype.is_floating_point:
-            raise ValueError(
-                f"{type(self).__name__}: {reward_key!r} must be a [*B, 1] float tensor with "
-                f"*B = {tuple(batch_shape)}, got shape {tuple(reward.shape)} and dtype "
-                f"{reward.dtype}"
-            )
-        r_e = r_e.view(*batch_shape, 1).to(reward.dtype)
-        next_tensordict.set(reward_key, reward + self.lambda_ * r_e)
-        next_tensordict.set(self.out_keys[1], r_e.to(torch.float32))
+    def _write(
+        self, tensordict: TensorDictBase, r_e: torch.Tensor, batch_shape: torch.Size
+    ) -> TensorDictBase:
+        """Write ``R_e`` ``[N]`` as ``[*B, 1]`` float32."""
+        tensordict.set(self.out_keys[0], r_e.view(*batch_shape, 1).to(torch.float32))
+        return tensordict
 
     def _stateless_deltas(
         self, belief: torch.Tensor, pose: torch.Tensor
@@ -309,24 +352,20 @@ class APFRewardTransform(BeliefTransform):
     def _stateful(self) -> bool:
         return self.update_radius_cells is not None
 
-    # ------------------------------------------------------------ transform API
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """Stateless: shape ``("next", reward)`` of a transition tensordict."""
-        next_tensordict = tensordict.get("next", None)
-        if next_tensordict is None:
-            raise KeyError(f"{type(self).__name__}.forward needs a 'next' sub-tensordict")
-        self._step_stateless(tensordict, next_tensordict)
-        return tensordict
-
-    def _step_stateless(
-        self, tensordict: TensorDictBase, next_tensordict: TensorDictBase
-    ) -> TensorDictBase:
-        """``delta`` from the belief and pose at time ``t`` (the root of ``tensordict``)."""
+    def _stateless_term(self, tensordict: TensorDictBase) -> torch.Tensor:
+        """``R_e`` ``[N]`` of the transition whose time-``t`` keys are at ``tensordict``'s root,
+        from scratch."""
         belief, pose, batch_shape, _ = self._belief_pose(tensordict)
         action = self._action(tensordict, batch_shape)
         delta, found = self._stateless_deltas(belief, pose)
-        self._add(next_tensordict, self._shaping(delta, found, action), batch_shape)
-        return next_tensordict
+        return self._shaping(delta, found, action)
+
+    # ------------------------------------------------------------ transform API
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """Stateless: ``R_e`` of the step whose ``belief``, ``pose`` and ``action`` are at the
+        root, written at the root."""
+        batch_shape = self._belief_pose(tensordict).batch_shape
+        return self._write(tensordict, self._stateless_term(tensordict), batch_shape)
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         """Stateful mode uses the ``delta`` prepared when time ``t``'s observation arrived, so
@@ -334,9 +373,9 @@ class APFRewardTransform(BeliefTransform):
         flat_belief, flat_pose, batch_shape, belief = self._belief_pose(next_tensordict)
         cached = self._delta
         if not self._stateful() or cached is None or cached.shape[0] != flat_pose.shape[0]:
-            return self._step_stateless(tensordict, next_tensordict)
+            return self._write(next_tensordict, self._stateless_term(tensordict), batch_shape)
         action = self._action(tensordict, batch_shape)
-        self._add(next_tensordict, self._shaping(cached, self._found, action), batch_shape)
+        self._write(next_tensordict, self._shaping(cached, self._found, action), batch_shape)
         self._tracker.update(flat_belief, flat_pose[:, :2], belief)
         self._delta, self._found = self._deltas(flat_belief, flat_pose, self._tracker)
         return next_tensordict
@@ -349,7 +388,7 @@ class APFRewardTransform(BeliefTransform):
             self._tracker.reset(flat_belief, self._reset_rows(tensordict, batch_shape))
             self._delta, self._found = self._deltas(flat_belief, flat_pose, self._tracker)
         zeros = torch.zeros(*batch_shape, 1, dtype=torch.float32, device=flat_belief.device)
-        tensordict_reset.set(self.out_keys[1], zeros)
+        tensordict_reset.set(self.out_keys[0], zeros)
         return tensordict_reset
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
@@ -358,7 +397,7 @@ class APFRewardTransform(BeliefTransform):
         for key in self.in_keys[:2]:
             if key not in observation_spec.keys(True):
                 raise KeyError(f"{type(self).__name__}: the env has no {key!r} observation")
-        observation_spec[self.out_keys[1]] = Bounded(
+        observation_spec[self.out_keys[0]] = Bounded(
             0.0,
             1.0,
             (*observation_spec.shape, 1),

@@ -1,9 +1,11 @@
-"""What the transforms over the key contract share: the input-checking prologue, the rows a
-reset touches, per-row state kept as registered buffers, and the TorchRL plumbing of the ones
-that write an image of the belief."""
+"""What the transforms over the key contract share: how their settings are declared and made,
+what the env pipeline builds them from, the input-checking prologue, the rows a reset touches,
+per-row state kept as registered buffers, and the TorchRL plumbing of the ones that write an
+image of the belief."""
 
-from collections.abc import Callable, Sequence
-from typing import Any, NamedTuple
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, fields
+from typing import Any, NamedTuple, TypeVar
 
 import torch
 from tensordict import TensorDictBase
@@ -11,6 +13,66 @@ from tensordict.utils import NestedKey
 from torchrl.data import Composite
 from torchrl.envs import Transform
 from torchrl.envs.transforms.utils import _get_reset
+
+from explore.sim.params import SimParams
+from explore.sim.word_window import WordWindowCache
+
+OBSERVED = "observed"
+"""Field metadata key of the settings that decide the image a transform adds to the
+observation (a policy trained with one value cannot read another's)."""
+
+_Settings = TypeVar("_Settings")
+
+
+def observed(default: Any) -> Any:
+    """A settings field that decides the transform's image (see :data:`OBSERVED`)."""
+    return field(default=default, metadata={OBSERVED: True})
+
+
+def observed_fields(settings: type) -> tuple[str, ...]:
+    """The names of the fields of the settings dataclass ``settings`` marked :func:`observed`."""
+    return tuple(f.name for f in fields(settings) if f.metadata.get(OBSERVED))
+
+
+def make_settings(
+    kind: type[_Settings], settings: _Settings | None, values: Mapping[str, Any]
+) -> _Settings:
+    """A transform's settings: ``settings`` itself, or ``values`` over the defaults of ``kind``.
+
+    Raises:
+        ValueError: both are given, or a value ``kind`` refuses.
+        TypeError: a name that is no field of ``kind``.
+    """
+    if settings is None:
+        return kind(**values)
+    if values:
+        raise ValueError(f"pass either settings or {', '.join(values)}, not both")
+    if not isinstance(settings, kind):
+        raise TypeError(f"settings must be a {kind.__name__}, got {type(settings).__name__}")
+    return settings
+
+
+def check_range(name: str, value: float, low: float, high: float | None = None) -> None:
+    """ValueError naming the setting ``name`` unless ``low <= value`` (``<= high``)."""
+    if value < low or (high is not None and value > high):
+        bounds = f"in [{low:g}, {high:g}]" if high is not None else f">= {low:g}"
+        raise ValueError(f"{name} must be {bounds}, got {value}")
+
+
+@dataclass(frozen=True)
+class EnvParts:
+    """What a transform of :func:`explore.pipeline.make_env` is built from besides its settings.
+
+    Attributes:
+        params: the env's simulator parameters.
+        update_radius_cells: half-side of the square one step can change around the robot
+            (:func:`explore.sim.frontier.update_radius_for`), or None to recompute everything.
+        word_windows: the env step's shared window cache, or None.
+    """
+
+    params: SimParams = field(default_factory=SimParams)
+    update_radius_cells: int | None = None
+    word_windows: WordWindowCache | None = None
 
 
 class BeliefPose(NamedTuple):
@@ -48,6 +110,17 @@ class BeliefTransform(Transform):
 
     def _settings(self) -> dict[str, Any]:
         """The constructor settings ``__repr__`` shows (besides the keys)."""
+        return {}
+
+    @property
+    def image_keys(self) -> list[NestedKey]:
+        """The images this transform adds to the observation, in order (none by default)."""
+        return []
+
+    @property
+    def reward_terms(self) -> dict[NestedKey, float]:
+        """The reward terms this transform writes, each with its weight in the reward
+        (:class:`~explore.transforms.reward_terms.RewardTermsSum` adds them); none by default."""
         return {}
 
     def __repr__(self) -> str:
@@ -138,34 +211,45 @@ class BeliefTransform(Transform):
 
 
 class BeliefImageTransform(BeliefTransform):
-    """Base of the transforms that write an image of ``belief`` and ``pose``: subclasses
-    implement ``_image(tensordict, inputs, mode, rows)``, ``inputs`` the checked
-    :class:`BeliefPose` of ``tensordict``, for ``mode`` ``"stateless"`` (bare tensordicts,
-    replay buffers, ``forward``), ``"reset"`` (``rows`` ``[N]`` bool: the rows being reset) and
-    ``"step"``; this class routes TorchRL's hooks to it."""
+    """Base of the transforms that write an image of ``belief`` and ``pose``. TorchRL's hooks
+    call one method each, with ``inputs`` the checked :class:`BeliefPose` of ``tensordict``:
 
-    def _image(
-        self,
-        tensordict: TensorDictBase,
-        inputs: BeliefPose,
-        mode: str,
-        rows: torch.Tensor | None = None,
-    ) -> TensorDictBase:
+    * :meth:`_image` from scratch: bare tensordicts, replay buffers, ``forward``, ``_call``;
+    * :meth:`_reset_image` after a reset of the rows ``rows`` ``[N]`` bool (default:
+      :meth:`_image`);
+    * :meth:`_step_image` after an env step (default: :meth:`_image`).
+
+    Each writes the image (the first out key) into ``tensordict`` and returns it.
+    """
+
+    @property
+    def image_keys(self) -> list[NestedKey]:
+        return [self.out_keys[0]]
+
+    def _image(self, tensordict: TensorDictBase, inputs: BeliefPose) -> TensorDictBase:
         raise NotImplementedError
 
+    def _reset_image(
+        self, tensordict: TensorDictBase, inputs: BeliefPose, rows: torch.Tensor
+    ) -> TensorDictBase:
+        return self._image(tensordict, inputs)
+
+    def _step_image(self, tensordict: TensorDictBase, inputs: BeliefPose) -> TensorDictBase:
+        return self._image(tensordict, inputs)
+
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
-        return self._image(next_tensordict, self._belief_pose(next_tensordict), "stateless")
+        return self._image(next_tensordict, self._belief_pose(next_tensordict))
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         """Stateless: the image of the tensordict's own ``belief`` and ``pose``."""
-        return self._image(tensordict, self._belief_pose(tensordict), "stateless")
+        return self._image(tensordict, self._belief_pose(tensordict))
 
     def _reset(
         self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase
     ) -> TensorDictBase:
         inputs = self._belief_pose(tensordict_reset)
         rows = self._reset_rows(tensordict, inputs.batch_shape)
-        return self._image(tensordict_reset, inputs, "reset", rows)
+        return self._reset_image(tensordict_reset, inputs, rows)
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        return self._image(next_tensordict, self._belief_pose(next_tensordict), "step")
+        return self._step_image(next_tensordict, self._belief_pose(next_tensordict))

@@ -37,6 +37,7 @@ stateless.
 """
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -57,7 +58,13 @@ from explore.sim.word_window import (
     word_window_applies,
 )
 from explore.transforms import global_map_numba
-from explore.transforms.common import BeliefImageTransform, BeliefPose
+from explore.transforms.common import (
+    BeliefImageTransform,
+    BeliefPose,
+    EnvParts,
+    make_settings,
+    observed,
+)
 
 GLOBAL_FRONTIER = 3
 """``"single"`` encoding: a pixel holding a frontier cell (above ``UNKNOWN``, ``FREE``,
@@ -71,15 +78,30 @@ LAYERS = ("obstacle", "frontier", "robot", "free")
 ENCODINGS = ("single", "layers")
 
 
+@dataclass
+class GlobalMapSettings:
+    """What the global map shows (``env.global_map``); both shape the observation."""
+
+    encoding: str = observed("single")
+    """single (1 channel: the codes above) | layers (4 binary channels, :data:`LAYERS`)"""
+    connectivity: int = observed(4)
+    """4 or 8, the frontier test's neighbourhood"""
+
+    def __post_init__(self) -> None:
+        if self.encoding not in ENCODINGS:
+            raise ValueError(f"encoding must be one of {ENCODINGS}, got {self.encoding!r}")
+        check_connectivity(self.connectivity)
+
+
 class GlobalMapTransform(BeliefImageTransform):
     """Write a ``[*B, C, size, size]`` uint8 global map image (see the module docstring).
 
     Args:
+        settings: the encoding and the frontier test (:class:`GlobalMapSettings`); or pass
+            its fields as keywords (``encoding="layers"``) over its defaults.
         size: image side in pixels.
-        encoding: ``"single"`` (``C = 1``) or ``"layers"`` (``C = 4``, :data:`LAYERS`).
         update_radius_cells: half-side of the square around the robot refreshed after a step
             (cells), or None to recompute the whole image each time.
-        connectivity: 4 or 8, the frontier test's neighbourhood.
         in_keys: ``(belief_key, pose_key)``.
         out_key: where the image goes.
         word_windows: the env step's shared
@@ -113,28 +135,27 @@ class GlobalMapTransform(BeliefImageTransform):
 
     def __init__(
         self,
+        settings: GlobalMapSettings | None = None,
+        *,
         size: int = 64,
-        encoding: str = "single",
         update_radius_cells: int | None = None,
-        connectivity: int = 4,
         in_keys: Sequence = (BELIEF_KEY, POSE_KEY),
         out_key: str = GLOBAL_MAP_KEY,
         word_windows: WordWindowCache | None = None,
         kernel: str = "auto",
+        **values,
     ) -> None:
+        settings = make_settings(GlobalMapSettings, settings, values)
         check_kernel(kernel)
-        if encoding not in ENCODINGS:
-            raise ValueError(f"encoding must be one of {ENCODINGS}, got {encoding!r}")
         if size < 2:
             raise ValueError(f"size must be >= 2, got {size}")
-        check_connectivity(connectivity)
         if len(in_keys) != 2:
             raise ValueError(f"in_keys must be (belief_key, pose_key), got {in_keys}")
         super().__init__(in_keys=list(in_keys), out_keys=[out_key])
         self.size = size
-        self.encoding = encoding
+        self.encoding = settings.encoding
         self.update_radius_cells = update_radius_cells
-        self.connectivity = connectivity
+        self.connectivity = settings.connectivity
         self.word_windows = word_windows
         self.kernel = kernel
         self._pooled: torch.Tensor | None  # [N, L, size, size] uint8 (see _pool)
@@ -148,6 +169,16 @@ class GlobalMapTransform(BeliefImageTransform):
             "connectivity": self.connectivity,
             "kernel": self.kernel,
         }
+
+    @classmethod
+    def for_env(cls, env: EnvParts, settings: GlobalMapSettings) -> "GlobalMapTransform":
+        """The transform of a composed env: the crop's size, incremental, sharing the window."""
+        return cls(
+            settings,
+            size=env.params.crop_cells,
+            update_radius_cells=env.update_radius_cells,
+            word_windows=env.word_windows,
+        )
 
     @property
     def channels(self) -> int:
@@ -329,28 +360,34 @@ class GlobalMapTransform(BeliefImageTransform):
         index = (base + rows[:, None, :, None]) * self.size + cols[:, None, None, :]
         self._pooled.view(-1).index_copy_(0, index.view(-1), window.reshape(-1))
 
-    def _image(
-        self,
-        tensordict: TensorDictBase,
-        inputs: BeliefPose,
-        mode: str,
-        rows: torch.Tensor | None = None,
+    def _write(
+        self, tensordict: TensorDictBase, inputs: BeliefPose, pooled: torch.Tensor
     ) -> TensorDictBase:
-        """Write the image into ``tensordict``; ``mode`` is ``"stateless"``, ``"reset"`` (of
-        the ``rows``) or ``"step"``."""
-        belief, pose, batch_shape = inputs.belief, inputs.pose, inputs.batch_shape
-        map_shape = tuple(belief.shape[-2:])
-        if mode == "stateless" or self.update_radius_cells is None:
-            pooled = self._full(belief)
-        else:
-            if mode == "reset" or not self._state_fits(belief, "_pooled"):
-                self._reset_state(("_pooled",), lambda b: (self._full(b),), belief, rows)
-            elif not self._refresh_words(belief, pose, inputs.source):
-                self._refresh(belief, pose)
-            pooled = self._pooled
-        image = self._render(pooled, pose, map_shape)
-        tensordict.set(self.out_keys[0], image.view(*batch_shape, *image.shape[1:]))
+        """Render the ``pooled`` layers with the robots and write the image."""
+        image = self._render(pooled, inputs.pose, tuple(inputs.belief.shape[-2:]))
+        tensordict.set(self.out_keys[0], image.view(*inputs.batch_shape, *image.shape[1:]))
         return tensordict
+
+    def _image(self, tensordict: TensorDictBase, inputs: BeliefPose) -> TensorDictBase:
+        return self._write(tensordict, inputs, self._full(inputs.belief))
+
+    def _reset_image(
+        self, tensordict: TensorDictBase, inputs: BeliefPose, rows: torch.Tensor
+    ) -> TensorDictBase:
+        if self.update_radius_cells is None:
+            return self._image(tensordict, inputs)
+        self._reset_state(("_pooled",), lambda b: (self._full(b),), inputs.belief, rows)
+        return self._write(tensordict, inputs, self._pooled)
+
+    def _step_image(self, tensordict: TensorDictBase, inputs: BeliefPose) -> TensorDictBase:
+        belief, pose = inputs.belief, inputs.pose
+        if self.update_radius_cells is None:
+            return self._image(tensordict, inputs)
+        if not self._state_fits(belief, "_pooled"):
+            self._reset_state(("_pooled",), lambda b: (self._full(b),), belief, None)
+        elif not self._refresh_words(belief, pose, inputs.source):
+            self._refresh(belief, pose)
+        return self._write(tensordict, inputs, self._pooled)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         device = self._belief_device(observation_spec)

@@ -22,12 +22,14 @@ tensordicts) asks a fresh copy of the planner, which has no memory of earlier st
 
 import copy
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Bounded, Composite
 
+from explore.baselines import NearestFrontierPolicy, make_baseline
 from explore.contract import (
     BELIEF_KEY,
     COLLIDED_KEY,
@@ -37,7 +39,49 @@ from explore.contract import (
     POSE_KEY,
 )
 from explore.sim.params import SimParams
-from explore.transforms.common import BeliefImageTransform, BeliefPose
+from explore.transforms.common import (
+    BeliefImageTransform,
+    BeliefPose,
+    EnvParts,
+    check_range,
+    observed,
+)
+
+HINT_PLANNERS = ("greedy_frontier", "nearest_frontier", "info_gain_frontier", "explore_lite")
+"""The planners a hint can name (:mod:`explore.baselines` names): ``greedy_frontier`` (block
+moves) or one of the planners over real moves."""
+
+
+@dataclass
+class PlannerHintSettings:
+    """Which planner the hint shows (``env.planner_hint``); every setting shapes the
+    observation."""
+
+    planner: str = observed("greedy_frontier")
+    """greedy_frontier (block and min_cluster_cells below) or a planner over real moves with
+    its defaults and min_cluster_cells (explore_lite sizes frontiers by its own
+    min_frontier_size_m)"""
+    block: int = observed(4)
+    """greedy_frontier's block side, cells"""
+    min_cluster_cells: int = observed(8)
+    """smallest frontier cluster worth a visit, cells"""
+
+    def __post_init__(self) -> None:
+        if self.planner not in HINT_PLANNERS:
+            raise ValueError(f"planner must be one of {HINT_PLANNERS}, got {self.planner!r}")
+        check_range("block", self.block, 1)
+        check_range("min_cluster_cells", self.min_cluster_cells, 1)
+
+
+def hint_planner(params: SimParams, settings: PlannerHintSettings) -> TensorDictModuleBase:
+    """The planner ``settings`` names, built for ``params``."""
+    if settings.planner == "greedy_frontier":
+        return NearestFrontierPolicy(
+            params, block=settings.block, min_cluster_cells=settings.min_cluster_cells
+        )
+    if settings.planner == "explore_lite":  # it sizes frontiers by its min_frontier_size_m
+        return make_baseline(settings.planner, params)
+    return make_baseline(settings.planner, params, min_cluster_cells=settings.min_cluster_cells)
 
 
 class PlannerHintTransform(BeliefImageTransform):
@@ -94,29 +138,44 @@ class PlannerHintTransform(BeliefImageTransform):
     def _settings(self) -> dict:
         return {"planner": type(self.planner).__name__}
 
-    def _image(
-        self,
-        tensordict: TensorDictBase,
-        inputs: BeliefPose,
-        mode: str,
-        rows: torch.Tensor | None = None,
-    ) -> TensorDictBase:
-        batch_shape = inputs.batch_shape
-        flat = TensorDict(
+    @classmethod
+    def for_env(cls, env: EnvParts, settings: PlannerHintSettings) -> "PlannerHintTransform":
+        """The transform of a composed env, with the planner ``settings`` names."""
+        return cls(env.params, hint_planner(env.params, settings))
+
+    @staticmethod
+    def _inputs(inputs: BeliefPose) -> TensorDict:
+        """The planner's input: the flattened belief and pose."""
+        return TensorDict(
             {BELIEF_KEY: inputs.belief, POSE_KEY: inputs.pose},
             batch_size=[inputs.pose.shape[0]],
         )
-        planner = self.planner
-        if mode == "stateless":
-            planner = copy.deepcopy(planner)
-            planner.reset()
-        elif mode == "reset":
-            planner.reset(rows)
-        else:
-            collided = tensordict.get(self.in_keys[2], None)
-            if collided is not None:
-                flat.set(COLLIDED_KEY, collided.reshape(-1, 1))
-        action = planner(flat).get("action").reshape(batch_shape)
+
+    def _image(self, tensordict: TensorDictBase, inputs: BeliefPose) -> TensorDictBase:
+        """A fresh copy of the planner (no memory of earlier steps) decides."""
+        planner = copy.deepcopy(self.planner)
+        planner.reset()
+        return self._write(tensordict, inputs, planner(self._inputs(inputs)))
+
+    def _reset_image(
+        self, tensordict: TensorDictBase, inputs: BeliefPose, rows: torch.Tensor
+    ) -> TensorDictBase:
+        self.planner.reset(rows)
+        return self._write(tensordict, inputs, self.planner(self._inputs(inputs)))
+
+    def _step_image(self, tensordict: TensorDictBase, inputs: BeliefPose) -> TensorDictBase:
+        flat = self._inputs(inputs)
+        collided = tensordict.get(self.in_keys[2], None)
+        if collided is not None:
+            flat.set(COLLIDED_KEY, collided.reshape(-1, 1))
+        return self._write(tensordict, inputs, self.planner(flat))
+
+    def _write(
+        self, tensordict: TensorDictBase, inputs: BeliefPose, decided: TensorDictBase
+    ) -> TensorDictBase:
+        """Write the planner's ``action`` of the ``decided`` tensordict and its image."""
+        batch_shape = inputs.batch_shape
+        action = decided.get("action").reshape(batch_shape)
         side = self.params.crop_cells
         image = (
             (action + 1).to(torch.uint8)[..., None, None, None].expand(*batch_shape, 1, side, side)
