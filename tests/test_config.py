@@ -13,6 +13,8 @@ from hydra.errors import ConfigCompositionException
 from omegaconf import OmegaConf
 
 from explore.config import (
+    OBSERVATION_SETTINGS,
+    RENAMED_KEYS,
     ConfigError,
     TrainConfig,
     range_problems,
@@ -21,6 +23,7 @@ from explore.config import (
     validate_train_config,
 )
 from explore.policies import SHIPPED
+from explore.transforms import TRANSFORMS
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -63,7 +66,7 @@ def test_a_misspelt_key_or_a_wrong_type_fails_at_compose_time(override):
         ("loss.gamma=0", "loss.gamma=0.0 must be in (0, 1]"),
         ("model.channels=[16,0,32]", "model.channels=[16, 0, 32] must be >= 1"),
         ("eval.steps=40", "eval.steps=40 must be >= 200"),
-        ("env.apf.lambda_=-1", "env.apf.lambda_=-1.0 must be >= 0"),
+        ("env.apf.lambda_=-1", "env.apf: lambda_ must be >= 0, got -1.0"),
         ("collector.backend=carrier_pigeon", "collector.backend='carrier_pigeon' must be one of"),
         ("env.source=mars", "env.source='mars' must be one of"),
         ("collector.frames_per_batch=250", "multiple of env.num_envs"),
@@ -71,7 +74,9 @@ def test_a_misspelt_key_or_a_wrong_type_fails_at_compose_time(override):
         ("eval.num_envs=5", "eval.num_envs=5 is more than the env.eval_num_maps=4 held-out"),
         ("env.sim.turn_deg=7", "env.sim: SimParams.turn_deg=7.0 must divide 360 degrees"),
         ("env.frontier_field.block=16", "env.frontier_field: block must be in [1, 15]"),
-        ("env.planner_hint.min_cluster_cells=0", "env.planner_hint: block and min_cluster_cells"),
+        ("env.planner_hint.min_cluster_cells=0", "env.planner_hint: min_cluster_cells must be"),
+        ("env.planner_hint.planner=oracle", "env.planner_hint: planner must be one of"),
+        ("env.global_map.encoding=rgb", "env.global_map: encoding must be one of"),
         ("env.apf.xi=0", "env.apf: "),
         ("env.frontier_field.progress_coef=1", "progress_coef > 0 needs env.frontier_field"),
         ("resume=/nonexistent/last.pt", "resume='/nonexistent/last.pt': no such checkpoint"),
@@ -140,14 +145,30 @@ def leaves(tree: dict, prefix: str = "") -> dict:
     return out
 
 
+def renamed(flat: dict) -> dict:
+    """:func:`leaves` of an older config under today's names (``RENAMED_KEYS``)."""
+    return {RENAMED_KEYS.get(key, key): value for key, value in flat.items()}
+
+
+#: settings of the transforms' nodes that older configs lack (the transforms' defaults then)
+TRANSFORM_SETTINGS_SINCE = {
+    "env.apf.enabled",
+    "env.apf.min_cluster_size",
+    "env.apf.cluster_block",
+    "env.apf.obstacle_radius_m",
+    "env.apf.connectivity",
+    "env.global_map.connectivity",
+}
+
+
 def test_an_old_policys_config_upgrades_keeping_every_value():
     # the config stored by the policy shipped before 2026-12-21 (tests/data)
     stored = json.loads((ROOT / "tests" / "data" / "old_policy_config.json").read_text())
     upgraded = upgrade_config(stored)
     assert OmegaConf.get_type(upgraded) is TrainConfig
     new = leaves(OmegaConf.to_container(upgraded))
-    assert leaves(stored).items() <= new.items()
-    assert new.keys() - leaves(stored).keys() == {
+    assert renamed(leaves(stored)).items() <= new.items()
+    assert new.keys() - renamed(leaves(stored)).keys() == TRANSFORM_SETTINGS_SINCE | {
         "checkpoint.interval_minutes",
         "checkpoint.save_replay",
         "demos.eval_interval_updates",
@@ -171,11 +192,11 @@ def test_the_shipped_policys_config_is_complete_and_in_range():
     stored = torch.load(SHIPPED["dqn_houseexpo"], weights_only=True)["config"]
     upgraded = upgrade_config(stored)
     new = leaves(OmegaConf.to_container(upgraded))
-    assert leaves(stored).items() <= new.items()
+    assert renamed(leaves(stored)).items() <= new.items()
     added_since = {"init_from", "optim.lr_end", "optim.lr_annealing_frames", "eval.starts"}
     added_since |= {f"demos.{k}" for k in ("lookahead_actions", "pretrain_updates")}
-    added_since.add("demos.eval_interval_updates")
-    assert new.keys() - leaves(stored).keys() <= added_since  # added after it was trained
+    added_since |= {"demos.eval_interval_updates", *TRANSFORM_SETTINGS_SINCE}
+    assert new.keys() - renamed(leaves(stored)).keys() <= added_since  # added after it was trained
     assert range_problems(upgraded, TrainConfig) == []
     # a config from before those settings gets what its run had: no init, a constant rate
     older = {**stored, "optim": {k: stored["optim"][k] for k in ("lr", "eps")}}
@@ -196,6 +217,40 @@ def test_an_older_config_gets_the_values_its_run_had_in_effect():
     assert upgraded.loss.demo_weight == 0.0 and not upgraded.model.action_mask
     assert upgraded.env.sim == stored["env"]["sim"]
     assert range_problems(upgraded, TrainConfig) == []
+
+
+@pytest.mark.parametrize("lambda_, enabled", [(0.0, False), (1.0, True)])
+def test_an_older_apf_weight_becomes_its_switch_and_new_configs_upgrade_unchanged(lambda_, enabled):
+    stored = json.loads((ROOT / "tests" / "data" / "old_policy_config.json").read_text())
+    stored["env"]["apf"]["lambda_"] = lambda_
+    stored["env"]["global_map"], stored["env"]["global_encoding"] = False, "layers"
+    upgraded = upgrade_config(stored)
+    assert upgraded.env.apf.enabled is enabled and upgraded.env.apf.lambda_ == lambda_
+    assert not upgraded.env.global_map.enabled and upgraded.env.global_map.encoding == "layers"
+    again = upgrade_config(OmegaConf.to_container(upgraded))
+    assert OmegaConf.to_container(again) == OmegaConf.to_container(upgraded)
+
+
+def test_the_env_group_has_one_node_per_registered_transform_with_its_defaults():
+    env = OmegaConf.structured(TrainConfig).env
+    for name, entry in TRANSFORMS.items():
+        defaults = OmegaConf.to_container(OmegaConf.structured(entry.settings))
+        node = OmegaConf.to_container(env[name])
+        assert node.pop("enabled") is (name == "global_map")  # the reference paper's default
+        assert node == defaults
+    assert OBSERVATION_SETTINGS == (
+        "frames",
+        "global_map.enabled",
+        "global_map.encoding",
+        "global_map.connectivity",
+        "frontier_field.enabled",
+        "frontier_field.block",
+        "frontier_field.min_frontier_cells",
+        "planner_hint.enabled",
+        "planner_hint.planner",
+        "planner_hint.block",
+        "planner_hint.min_cluster_cells",
+    )
 
 
 def test_a_stored_config_the_schema_does_not_know_is_refused():

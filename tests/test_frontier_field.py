@@ -6,7 +6,7 @@ import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase, TransformedEnv
+from torchrl.envs import Compose, EnvBase, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from explore.contract import FORWARD, FREE, OCCUPIED, UNKNOWN
@@ -14,7 +14,7 @@ from explore.envs import GridExplorerEnv
 from explore.maps.procedural import procedural_mapset
 from explore.sim.frontier import update_radius_for
 from explore.sim.params import SimParams
-from explore.transforms import FrontierFieldTransform
+from explore.transforms import FrontierFieldTransform, RewardTermsSum
 from explore.transforms.field_torch import (
     FIELD_CLOSER,
     FIELD_FRONTIER,
@@ -162,7 +162,8 @@ class WalkingEnv(EnvBase):
 def test_progress_reward_is_the_shortening_of_the_way(d_col, sign):
     """Walking towards the door shortens the way to the frontier (by up to the 1 m step),
     walking away lengthens it, standing still (a turn) leaves it: the reward is 1 + 0.5 x that."""
-    env = TransformedEnv(WalkingEnv(d_col), FrontierFieldTransform(PARAMS, progress_coef=0.5))
+    field = FrontierFieldTransform(PARAMS, progress_coef=0.5)
+    env = TransformedEnv(WalkingEnv(d_col), Compose(field, RewardTermsSum(field.reward_terms)))
     check_env_specs(env)
     td = env.rollout(2)
     progress = td["next", "frontier_progress"]
@@ -184,5 +185,4 @@ def test_progress_reward_along_an_episode_turns_score_zero():
     turned = td["action"] != FORWARD
     assert (progress[turned] == 0).all()
     assert (progress[~turned] > 0).any()
-    area = td["next", "reward"] - progress
-    assert (area >= 0).all()  # what is left is the env's newly known area
+    assert (td["next", "reward"] >= 0).all()  # the env's newly known area, left alone

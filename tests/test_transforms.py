@@ -9,17 +9,21 @@ from functools import partial
 import numpy as np
 import pytest
 import torch
+from omegaconf import OmegaConf
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
+from test_env import random_actions
 from torch import nn
 from torchrl.data import Bounded, Categorical, Composite, LazyTensorStorage, ReplayBuffer, Unbounded
 from torchrl.envs import Compose, EnvBase, ParallelEnv, SerialEnv, TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from explore.baselines import NearestFrontierPolicy
+from explore.config import TrainConfig
 from explore.contract import FREE, OCCUPIED, UNKNOWN
 from explore.envs import GridExplorerEnv
 from explore.maps.procedural import procedural_mapset
+from explore.pipeline import make_env as make_training_env
 from explore.sim import word_window
 from explore.sim.frontier import update_radius_for
 from explore.sim.params import SimParams
@@ -27,10 +31,17 @@ from explore.sim.word_window import WordWindowCache
 from explore.transforms import (
     LAYERS,
     APFRewardTransform,
+    APFSettings,
+    EnvParts,
+    FrontierFieldSettings,
     FrontierFieldTransform,
+    GlobalMapSettings,
     GlobalMapTransform,
+    PlannerHintSettings,
     PlannerHintTransform,
+    RewardTermsSum,
 )
+from explore.transforms import TRANSFORMS as TRANSFORMS_REGISTRY
 from explore.transforms.global_map import GLOBAL_FRONTIER, GLOBAL_HEADING, GLOBAL_ROBOT
 
 RADIUS = update_radius_for(SimParams())
@@ -133,7 +144,7 @@ def hand_made_transition(action: int = 0) -> TensorDict:
         belief=belief,
         pose=pose(24.5, 10.5, 0.0),
         action=torch.tensor([action]),
-        next=TensorDict(reward=torch.tensor([[0.25]]), batch_size=[1]),
+        reward=torch.tensor([[0.25]]),
         batch_size=[1],
     )
     return td
@@ -153,22 +164,25 @@ def test_apf_matches_direct_numpy_evaluation_of_eqs_6_to_9():
     args = (goal, belief, theta, beta, xi, cell_m, radius_m)
     delta = np.array([numpy_energy(start, *args) - numpy_energy(c, *args) for c in candidates])
     probs = np.exp(delta) / np.exp(delta).sum()  # eq 9
+    total = RewardTermsSum(transform.reward_terms)
     for action in range(3):
         out = transform(hand_made_transition(action))
-        r_e = out["next", "apf_reward"].item()
+        r_e = out["apf_reward"].item()
         assert r_e == pytest.approx(probs[action], rel=1e-4)
-        assert out["next", "reward"].item() == pytest.approx(0.25 + lam * probs[action], rel=1e-4)
+        assert out["reward"].item() == 0.25  # the term alone; the sum adds it
+        assert total(out)["reward"].item() == pytest.approx(0.25 + lam * probs[action], rel=1e-4)
 
 
 def test_lambda_zero_leaves_reward_unchanged():
-    out = APFRewardTransform(lambda_=0.0)(hand_made_transition())
-    assert out["next", "reward"].item() == 0.25
-    assert out["next", "apf_reward"].item() > 0
+    transform = APFRewardTransform(lambda_=0.0)
+    out = RewardTermsSum(transform.reward_terms)(transform(hand_made_transition()))
+    assert out["reward"].item() == 0.25
+    assert out["apf_reward"].item() > 0
 
 
 def test_shaping_is_a_softmax_over_actions():
     transform = APFRewardTransform()
-    values = [transform(hand_made_transition(a))["next", "apf_reward"].item() for a in range(3)]
+    values = [transform(hand_made_transition(a))["apf_reward"].item() for a in range(3)]
     assert sum(values) == pytest.approx(1.0, rel=1e-5)
     assert values[0] > values[1] == pytest.approx(values[2])  # forward approaches the frontier
 
@@ -177,8 +191,8 @@ def test_no_frontier_gives_zero_shaping():
     td = hand_made_transition()
     td["belief"][td["belief"] == UNKNOWN] = OCCUPIED
     out = APFRewardTransform()(td)
-    assert out["next", "apf_reward"].item() == 0.0
-    assert out["next", "reward"].item() == 0.25
+    assert out["apf_reward"].item() == 0.0
+    assert out["reward"].item() == 0.25
 
 
 def test_custom_candidate_poses_are_used():
@@ -186,17 +200,15 @@ def test_custom_candidate_poses_are_used():
         return torch.stack([pose_ - torch.tensor([0.0, 8.0, 0.0])] * 3, dim=-2)
 
     out = APFRewardTransform(candidate_poses_fn=backwards)(hand_made_transition())
-    assert out["next", "apf_reward"].item() == pytest.approx(1 / 3)
+    assert out["apf_reward"].item() == pytest.approx(1 / 3)
 
 
 def test_incremental_apf_equals_stateless_after_env_steps():
     env = TransformedEnv(make_env(3), APFRewardTransform(update_radius_cells=RADIUS))
     td = env.rollout(40, break_when_any_done=False)
     stateless = APFRewardTransform()
-    replay = td.exclude(("next", "apf_reward")).clone()
-    replay["next", "reward"] = td["next", "reward"] - td["next", "apf_reward"]
-    expected = stateless(replay)
-    torch.testing.assert_close(td["next", "apf_reward"], expected["next", "apf_reward"])
+    expected = stateless(td.exclude("apf_reward", ("next", "apf_reward")))
+    torch.testing.assert_close(td["next", "apf_reward"], expected["apf_reward"])
     assert (td["next", "apf_reward"] > 0).any()
 
 
@@ -333,10 +345,10 @@ def test_apf_as_replay_buffer_transform():
     env = make_env(2)
     data = env.rollout(5, break_when_any_done=False).reshape(-1)
     buffer = ReplayBuffer(storage=LazyTensorStorage(20), batch_size=4)
-    buffer.append_transform(APFRewardTransform(lambda_=0.0))
+    buffer.append_transform(APFRewardTransform())
     buffer.extend(data)
     sample = buffer.sample()
-    assert ((sample["next", "apf_reward"] >= 0) & (sample["next", "apf_reward"] <= 1)).all()
+    assert ((sample["apf_reward"] >= 0) & (sample["apf_reward"] <= 1)).all()
 
 
 class TinyBeliefEnv(EnvBase):
@@ -375,12 +387,14 @@ class TinyBeliefEnv(EnvBase):
 
 
 def test_both_transforms_on_a_foreign_env():
+    apf = APFRewardTransform(theta=0.1)
     env = TransformedEnv(
         TinyBeliefEnv(),
         Compose(
             GlobalMapTransform(size=8, encoding="layers"),
             FrontierFieldTransform(SimParams(crop_m=1.0, crop_cells=16)),
-            APFRewardTransform(theta=0.1),
+            apf,
+            RewardTermsSum(apf.reward_terms),
         ),
     )
     check_env_specs(env)
@@ -412,7 +426,6 @@ def test_bad_inputs_raise_naming_the_key(belief, pose_, message):
         belief=belief,
         pose=pose_,
         action=torch.zeros(2, dtype=torch.int64),
-        next=TensorDict(reward=torch.zeros(2, 1), batch_size=[2]),
         batch_size=[2],
     )
     with pytest.raises(ValueError, match=message):
@@ -430,9 +443,169 @@ def test_missing_keys_raise_naming_the_key():
     with pytest.raises(KeyError, match="'pose'"):
         FrontierFieldTransform(SimParams())(td)
     td["pose"] = torch.zeros(2, 3)
-    td["next"] = TensorDict(reward=torch.zeros(2, 1), batch_size=[2])
     with pytest.raises(KeyError, match="'action'"):
         APFRewardTransform()(td)
     td["action"] = torch.zeros(2, 2, 2, dtype=torch.int64)
     with pytest.raises(ValueError, match="'action' must be"):
         APFRewardTransform()(td)
+
+
+# ------------------------------------------------- the registry and the reward's terms
+@pytest.mark.parametrize("name", list(TRANSFORMS_REGISTRY))
+def test_every_registered_transform_builds_from_its_default_settings(name):
+    entry = TRANSFORMS_REGISTRY[name]
+    settings = entry.settings()
+    parts = EnvParts(SimParams(), RADIUS, WordWindowCache())
+    transform = TRANSFORMS_REGISTRY.build(name, parts, settings=settings)
+    transforms = [transform]
+    if transform.reward_terms:
+        transforms.append(RewardTermsSum(transform.reward_terms))
+    env = TransformedEnv(make_env(2), Compose(*transforms))
+    check_env_specs(env)
+    td = env.rollout(3)
+    assert all(key in td["next"].keys() for key in transform.image_keys)
+
+
+def test_settings_refuse_impossible_values_naming_the_setting():
+    with pytest.raises(ValueError, match="encoding must be one of"):
+        GlobalMapSettings(encoding="rgb")
+    with pytest.raises(ValueError, match="min_frontier_cells must be in"):
+        FrontierFieldSettings(block=2, min_frontier_cells=5)
+    with pytest.raises(ValueError, match="planner must be one of"):
+        PlannerHintSettings(planner="oracle")
+    with pytest.raises(ValueError, match="xi must be > 0"):
+        APFSettings(xi=0.0)
+    with pytest.raises(ValueError, match="either settings or encoding"):
+        GlobalMapTransform(GlobalMapSettings(), encoding="layers")
+
+
+def composed_rewards(env_cfg, actions: torch.Tensor) -> TensorDict:
+    """The composed env's transitions under ``actions`` ``[steps, B]``."""
+    env = make_training_env(env_cfg, MAPS, seed=4, num_envs=actions.shape[1])
+    td = env.reset()
+    out = []
+    for action in actions:
+        td["action"] = action
+        transition, td = env.step_and_maybe_reset(td)
+        out.append(transition["next"].clone())
+    return torch.stack(out)
+
+
+def test_the_training_reward_is_the_area_plus_the_weighted_terms_in_pipeline_order():
+    """``reward = (area + progress_coef * progress) + lambda_ * R_e``, each step in float32,
+    the terms added in the order the transforms run (the field, then the APF)."""
+    schema = OmegaConf.structured(TrainConfig).env
+    shaped = OmegaConf.merge(
+        schema,
+        {"frontier_field": {"enabled": True, "progress_coef": 0.7}, "apf": {"enabled": True}},
+    )
+    shaped.apf.lambda_ = 1.3
+    plain = OmegaConf.merge(shaped, {"frontier_field": {"progress_coef": 0.0}})
+    plain.apf.enabled = False
+    actions = random_actions(3, 30, seed=6)
+    got, area = composed_rewards(shaped, actions), composed_rewards(plain, actions)
+    expected = (area["reward"] + 0.7 * got["frontier_progress"]) + 1.3 * got["apf_reward"]
+    assert torch.equal(got["reward"], expected)
+    assert torch.equal(got["episode_reward"], area["episode_reward"])  # the area alone
+    assert (got["frontier_progress"] != 0).any() and (got["apf_reward"] > 0).any()
+
+
+# ------------------------------------------------------- APF: TorchRL's checklist
+def shaped_env(batch: int = 2) -> TransformedEnv:
+    apf = APFRewardTransform(update_radius_cells=RADIUS)
+    return TransformedEnv(make_env(batch), Compose(apf, RewardTermsSum(apf.reward_terms)))
+
+
+def apf_around(base: EnvBase) -> TransformedEnv:
+    apf = APFRewardTransform(update_radius_cells=RADIUS)
+    return TransformedEnv(base, Compose(apf, RewardTermsSum(apf.reward_terms)))
+
+
+def check_apf_rollout(env: EnvBase) -> None:
+    check_env_specs(env)
+    td = env.rollout(4, break_when_any_done=False)
+    r_e = td["next", "apf_reward"]
+    assert ((r_e >= 0) & (r_e <= 1)).all() and (r_e > 0).any()
+    assert (td["next", "reward"] >= r_e).all()  # the area is never negative
+
+
+def apf_bare_transition() -> TensorDict:
+    """A bare tensordict of one step of 3 robots: ``belief``, ``pose``, ``action``, ``reward``
+    at the root, as TorchRL's reward transforms read them."""
+    td = make_env(3).rollout(2, break_when_any_done=False)[:, 1]
+    return TensorDict(
+        belief=td["belief"],
+        pose=td["pose"],
+        action=td["action"],
+        reward=td["next", "reward"],
+        batch_size=[3],
+    )
+
+
+def test_apf_alone_on_its_env():
+    check_apf_rollout(shaped_env())
+
+
+def test_apf_inside_serial_env():
+    env = SerialEnv(2, shaped_env)
+    try:
+        check_apf_rollout(env)
+    finally:
+        env.close()
+
+
+@pytest.mark.slow
+def test_apf_inside_parallel_env():
+    env = ParallelEnv(2, shaped_env, mp_start_method="spawn")
+    try:
+        check_apf_rollout(env)
+    finally:
+        env.close()
+
+
+def test_apf_wrapped_around_serial_env():
+    env = apf_around(SerialEnv(2, partial(make_env, 2)))
+    try:
+        check_apf_rollout(env)
+    finally:
+        env.close()
+
+
+@pytest.mark.slow
+def test_apf_wrapped_around_parallel_env():
+    env = apf_around(ParallelEnv(2, partial(make_env, 2), mp_start_method="spawn"))
+    try:
+        check_apf_rollout(env)
+    finally:
+        env.close()
+
+
+def test_apf_on_a_bare_tensordict_reads_the_steps_keys_at_the_root():
+    td = apf_bare_transition()
+    out = APFRewardTransform()(td.clone())
+    assert out["apf_reward"].shape == (3, 1) and torch.equal(out["reward"], td["reward"])
+    assert "next" not in out.keys()
+
+
+def test_apf_inside_compose_adds_its_weighted_term():
+    td = apf_bare_transition()
+    apf = APFRewardTransform(lambda_=0.5)
+    out = Compose(apf, RewardTermsSum(apf.reward_terms))(td.clone())
+    assert torch.equal(out["reward"], td["reward"] + 0.5 * out["apf_reward"])
+
+
+def test_apf_in_front_of_a_model():
+    model = TensorDictModule(nn.Linear(1, 3), in_keys=["apf_reward"], out_keys=["q"])
+    out = nn.Sequential(APFRewardTransform(), model)(apf_bare_transition())
+    assert out["q"].shape == (3, 3)
+
+
+def test_reward_terms_sum_in_a_replay_buffer_of_transitions():
+    data = shaped_env().rollout(5, break_when_any_done=False).reshape(-1)
+    buffer = ReplayBuffer(storage=LazyTensorStorage(20), batch_size=4)
+    buffer.append_transform(
+        RewardTermsSum({("next", "apf_reward"): -1.0}, reward_key=("next", "reward"))
+    )
+    buffer.extend(data)
+    sample = buffer.sample()
+    assert (sample["next", "reward"] >= -1e-6).all()  # the area again: the term taken off
