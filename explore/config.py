@@ -37,7 +37,7 @@ from explore.maps.houseexpo import GET_HOUSEEXPO, ID_LISTS
 from explore.registry import Entry
 from explore.sim.kernels import KERNELS
 from explore.sim.params import SimParams
-from explore.transforms import TRANSFORMS, EnvParts, observed_fields
+from explore.transforms import TRANSFORMS, EnvParts, build_transform, observed_fields
 
 #: field metadata key of a setting's :class:`Range` or :class:`OneOf`
 CHECK = "check"
@@ -197,9 +197,8 @@ class ModelConfig:
     channels: list[int] = ranged(low=1, default_factory=lambda: [16, 32, 32])
     """output channels of each conv layer"""
     kernels: list[int] = ranged(low=1, default_factory=lambda: [4, 4, 3])
-    """kernel side of each conv layer: a 4x4 / 4 first layer (non-overlapping patches), which
-    ended a 300k-frame run at held-out AUC 0.479 where Nature DQN's 8x8 / 4 ended at 0.380
-    (README, "Training"); configs/model/qnet_nature.yaml: [8, 4, 3]"""
+    """kernel side of each conv layer: a 4x4 / 4 first layer (non-overlapping patches);
+    configs/model/qnet_nature.yaml: Nature DQN's [8, 4, 3]"""
     strides: list[int] = ranged(low=1, default_factory=lambda: [4, 2, 1])
     """stride of each conv layer"""
     hidden: int = ranged(256, 1)
@@ -241,17 +240,14 @@ class LossConfig:
     """``configs/loss/``: ``DQNLoss(double_dqn=True, delay_value=True)`` and its target updates."""
 
     gamma: float = ranged(0.95, 0.0, 1.0, low_open=True)
-    """discount; 0.95 keeps returns (and the TD noise that scales with them) near 20 m^2, under
-    which greedy action gaps stay resolvable (0.99: returns near 50, see the README's "Learning
-    that holds")"""
+    """discount; 0.95 keeps returns (and the TD noise that scales with them) near 20 m^2"""
     n_steps: int = ranged(1, 1)
     """n-step returns (MultiStep postproc) when > 1"""
     loss_function: str = one_of("l2", ("l1", "l2", "smooth_l1"))
     target_update: str = one_of("hard", ("hard", "soft"))
     hard_update_interval: int = ranged(100, 1)
     """gradient steps between target copies (hard): 100 is one copy per 4,267 frames at 24
-    updates per 1,024 frames, so the values converge within about 150k frames (1000 left them
-    climbing after 500k)"""
+    updates per 1,024 frames"""
     soft_update_tau: float = ranged(0.005, 0.0, 1.0, low_open=True)
     """soft"""
     max_grad_norm: float = ranged(10.0, 0.0, low_open=True)
@@ -304,8 +300,7 @@ class PeriodicEvalConfig:
     env.eval_num_maps, which loads them: all 198 validation houses need both at 198)"""
     starts: int = ranged(1, 1)
     """start poses per held-out map (start seeds 0 .. starts - 1); the figures are means over
-    every episode. One start on 32 HouseExpo houses swings by 0.02-0.03 AUC (one standard
-    deviation) with the start poses alone (README, "How far one evaluation swings")"""
+    every episode"""
     steps: int = ranged(200, 200)
     """episode budget, no early termination (coverage_200 is read at step 200)"""
 
@@ -584,9 +579,7 @@ def _env_problems(env: DictConfig) -> list[str]:
     parts = EnvParts(params)
     problems = _built_problems(
         {
-            f"env.{name}": lambda name=name: TRANSFORMS.build(
-                name, parts, **{k: v for k, v in env[name].items() if k != "enabled"}
-            )
+            f"env.{name}": lambda name=name: build_transform(name, env[name], parts)
             for name in TRANSFORMS
         }
     )

@@ -49,7 +49,7 @@ from explore.maps.mapset import preview_names
 from explore.sim.frontier import update_radius_for
 from explore.sim.params import SimParams
 from explore.sim.word_window import WordWindowCache
-from explore.transforms import TRANSFORMS, EnvParts, RewardTermsSum
+from explore.transforms import TRANSFORMS, EnvParts, RewardTermsSum, build_transform
 
 logger = logging.getLogger(__name__)
 
@@ -138,13 +138,6 @@ def env_parts(params: SimParams) -> EnvParts:
     return EnvParts(params, update_radius_for(params), WordWindowCache())
 
 
-def build_transform(name: str, cfg: DictConfig, parts: EnvParts) -> Transform:
-    """The transform ``name`` of :data:`~explore.transforms.TRANSFORMS` from its
-    ``cfg[name]`` node (its settings; ``enabled`` is not one)."""
-    values = {key: value for key, value in cfg[name].items() if key != "enabled"}
-    return TRANSFORMS.build(name, parts, **values)
-
-
 def observation_transforms(cfg: DictConfig, params: SimParams) -> tuple[list[Transform], list]:
     """The transforms of ``cfg`` that write the Q-network's images or reward terms, in order
     (the registry's, then one :class:`~explore.transforms.RewardTermsSum` of every term), and
@@ -156,7 +149,7 @@ def observation_transforms(cfg: DictConfig, params: SimParams) -> tuple[list[Tra
     images, terms = [LOCAL_FRAMES_KEY], {}
     for name in TRANSFORMS:
         if cfg[name].enabled:
-            transform = build_transform(name, cfg, parts)
+            transform = build_transform(name, cfg[name], parts)
             transforms.append(transform)
             images += transform.image_keys
             terms.update(transform.reward_terms)

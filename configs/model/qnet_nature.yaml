@@ -1,5 +1,5 @@
-# Nature DQN's 8x8 / 4 first convolution (the default before the 4x4 / 4 patches of qnet.yaml;
-# the shipped dqn_houseexpo policy has it). Select it with `model=qnet_nature`.
+# Nature DQN's 8x8 / 4 first convolution (the shipped dqn_houseexpo policy has it).
+# Select it with `model=qnet_nature`.
 defaults:
   - qnet
   - _self_

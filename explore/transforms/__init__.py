@@ -8,6 +8,11 @@ each (its settings and ``enabled``). Their reward terms are added by one
 :class:`RewardTermsSum`.
 """
 
+from collections.abc import Mapping
+from typing import Any
+
+from torchrl.envs import Transform
+
 from explore.registry import Registry
 from explore.transforms.apf import APFRewardTransform, APFSettings
 from explore.transforms.common import EnvParts, observed_fields
@@ -23,6 +28,18 @@ TRANSFORMS.register("frontier_field", FrontierFieldTransform.for_env, FrontierFi
 TRANSFORMS.register("planner_hint", PlannerHintTransform.for_env, PlannerHintSettings)
 TRANSFORMS.register("apf", APFRewardTransform.for_env, APFSettings)
 
+
+def build_transform(name: str, node: Mapping[str, Any], parts: EnvParts) -> Transform:
+    """The transform ``name`` of :data:`TRANSFORMS` from its ``env.<name>`` config node: its
+    settings, and ``enabled``, the pipeline's switch (not a setting).
+
+    Raises:
+        ValueError: an unknown name or setting, or a value the settings refuse.
+    """
+    values = {key: value for key, value in node.items() if key != "enabled"}
+    return TRANSFORMS.build(name, parts, **values)
+
+
 __all__ = [
     "LAYERS",
     "TRANSFORMS",
@@ -36,5 +53,6 @@ __all__ = [
     "PlannerHintSettings",
     "PlannerHintTransform",
     "RewardTermsSum",
+    "build_transform",
     "observed_fields",
 ]

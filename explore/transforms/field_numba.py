@@ -25,8 +25,9 @@ image. Their outputs are identical to those of the batched torch kernels of
 They release the GIL (``nogil``) and :class:`~explore.transforms.field_state.FrontierField`
 splits the robots among torch's threads (:func:`explore.sim.kernels.over_rows`). The kernels
 take their arrays as structures (:class:`FlatField`, :class:`BlockGrids`, ...); block grids are
-passed flattened, ``[N, h * w]`` (index ``row * w + col``). Every float is the same IEEE float32 operation as in torch: ``d + 1`` and ``d + float32(sqrt 2)`` (adding to the
-minimum of neighbours equals the minimum of the sums, rounding being monotonic).
+passed flattened, ``[N, h * w]`` (index ``row * w + col``). Every float is the same IEEE
+float32 operation as in torch: ``d + 1`` and ``d + float32(sqrt 2)`` (adding to the minimum
+of neighbours equals the minimum of the sums, rounding being monotonic).
 """
 
 import math
