@@ -210,18 +210,6 @@ class Scratch(NamedTuple):
 
 
 @numba.njit(cache=True, nogil=True)
-def _refresh_block(
-    cells: np.ndarray, n: int, block_row: int, block_col: int, grids: BlockGrids, rule: BlockRule
-) -> None:
-    """Recompute block ``(block_row, block_col)`` of row ``n`` from its belief ``cells``."""
-    flags = _block_flags(
-        cells, block_row, block_col, rule.block, rule.min_frontier_cells, rule.half_width
-    )
-    grids.frontier[n, block_row, block_col] = flags[0]
-    grids.traversable[n, block_row, block_col] = flags[1]
-
-
-@numba.njit(cache=True, nogil=True)
 def refresh_blocks(
     belief: np.ndarray, rows: np.ndarray, square: RefreshSquare, grids: BlockGrids, rule: BlockRule
 ) -> None:
@@ -234,13 +222,16 @@ def refresh_blocks(
         grids: every row's blocks, written.
         rule: the block size, frontier threshold and robot disc.
     """
-    blocks_h, blocks_w = grids.frontier.shape[1:]
+    frontier, traversable = grids
+    block, min_cells, half_width = rule
+    blocks_h, blocks_w = frontier.shape[1:]
     first, span = square.first, square.span
     for m in range(len(rows)):
         n = rows[m]
         for block_row in range(max(first[m, 0], 0), min(first[m, 0] + span, blocks_h)):
             for block_col in range(max(first[m, 1], 0), min(first[m, 1] + span, blocks_w)):
-                _refresh_block(belief[n], n, block_row, block_col, grids, rule)
+                flags = _block_flags(belief[n], block_row, block_col, block, min_cells, half_width)
+                frontier[n, block_row, block_col], traversable[n, block_row, block_col] = flags
 
 
 @numba.njit(cache=True, nogil=True)
@@ -313,22 +304,26 @@ def refresh_changed_blocks(
         radius_cells: the update radius.
         square, grids, rule: as in :func:`refresh_blocks`, every row listed.
     """
-    blocks_h, blocks_w = grids.frontier.shape[1:]
+    frontier, traversable = grids
+    block, min_cells, half_width = rule
+    blocks_h, blocks_w = frontier.shape[1:]
     first, span = square.first, square.span
-    reads = (max(1, (len(rule.half_width) - 1) // 2), rule.block)
+    reads = (max(1, (len(half_width) - 1) // 2), block)
     dirty = np.zeros((blocks_h, blocks_w), dtype=np.bool_)
     for n in range(len(belief)):
         row0, col0 = max(first[n, 0], 0), max(first[n, 1], 0)
         row1, col1 = min(first[n, 0] + span, blocks_h), min(first[n, 1] + span, blocks_w)
         if row0 >= row1 or col0 >= col1:
             continue
-        bounds = (row0, col0, row1, col1)
-        _mark_changed(belief[n], seen[n], cell[n], radius_cells, bounds, reads, dirty)
+        cells, bounds = belief[n], (row0, col0, row1, col1)
+        _mark_changed(cells, seen[n], cell[n], radius_cells, bounds, reads, dirty)
         for block_row in range(row0, row1):
             for block_col in range(col0, col1):
                 if dirty[block_row, block_col]:
                     dirty[block_row, block_col] = False
-                    _refresh_block(belief[n], n, block_row, block_col, grids, rule)
+                    flags = _block_flags(cells, block_row, block_col, block, min_cells, half_width)
+                    frontier[n, block_row, block_col] = flags[0]
+                    traversable[n, block_row, block_col] = flags[1]
 
 
 @numba.njit(cache=True, nogil=True)

@@ -63,7 +63,7 @@ def refresh_block_stats(
     """
     last_block = (stats.shape[1] - 1, stats.shape[2] - 1)
     for n in range(len(cell)):
-        origin = (window.row0[n], window.col0[n])
+        codes, origin = window.codes[n], (window.row0[n], window.col0[n])
         first_r = max((cell[n, 0] - radius) // 8, 0)
         first_c = max((cell[n, 1] - radius) // 8, 0)
         last_r = min((cell[n, 0] + radius) // 8, last_block[0])
@@ -72,7 +72,7 @@ def refresh_block_stats(
             block_row = min(first_r + kr, last_r)
             for kc in range(span):
                 block_col = min(first_c + kc, last_c)
-                values = _block_stats(window.codes[n], origin, (block_row, block_col), height)
+                values = _block_stats(codes, origin, (block_row, block_col), height)
                 for k in range(3):
                     stats[n, block_row, block_col, k] = values[k]
 
