@@ -28,7 +28,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from explore.baselines import make_baseline
+from explore.baselines import PLANNERS
 from explore.maps import SOURCES
 from explore.maps.houseexpo import GET_HOUSEEXPO, ID_LISTS
 from explore.pipeline import (
@@ -395,86 +395,18 @@ class TrainConfig:
 
 
 # ---------------------------------------------------------------------- eval.py groups
-@dataclass
-class RandomKwargs:
-    seed: int = ranged(0, 0)
-
-
-@dataclass
-class FrontierKwargs:
-    """``NearestFrontierPolicy`` (``greedy_frontier``; it checks these ranges itself)."""
-
-    block: int = 4
-    """planning block side, cells (0.25 m at the houseexpo preset)"""
-    min_cluster_cells: int = 8
-    """smallest frontier cluster worth a visit, cells"""
-
-
-@dataclass
-class InfoGainKwargs(FrontierKwargs):
-    """``InfoGainFrontierPolicy`` (``greedy_info_gain_frontier``; it checks these ranges)."""
-
-    lambda_: float = 1.0
-    """the reference paper's eq. 1: I(x) - lambda_ L(x); m^2 of unknown area per m of path"""
-
-
-@dataclass
-class MotionPlannerKwargs:
-    """The planners over the robot's real moves (``explore.baselines.motion_planners``, which
-    check these ranges themselves)."""
-
-    view_margin_m: float = 0.875
-    """a viewing pose reveals unknown cells at most laser range - margin away, m"""
-    min_gain_cells: int = 30
-    """go to the nearest pose revealing at least this many unknown cells (else any)"""
-    timeout_steps: int = 10
-    """progress timeout: steps past the plan's length before its target is blacklisted"""
-    max_expansions: int = 200_000
-    """A* states expanded per search before it gives up"""
-    max_tries: int = 3
-    """searches per row and step"""
-    forgive_m2: float = 1.0
-    """blacklist forgiven when nothing is left and the known area grew by this much, m^2"""
-
-
-@dataclass
-class NearestPlannerKwargs(MotionPlannerKwargs):
-    """``NearestFrontierPlanner``."""
-
-    min_cluster_cells: int = 8
-    """smallest frontier cluster worth a visit, cells"""
-
-
-@dataclass
-class InfoGainPlannerKwargs(NearestPlannerKwargs):
-    """``InfoGainFrontierPlanner``."""
-
-    lambda_: float = 4.0
-    """the reference paper's eq. 1: I(x) - lambda_ L(x); m^2 of unknown area per m of path"""
-
-
-@dataclass
-class ExploreLiteKwargs(MotionPlannerKwargs):
-    """``ExploreLitePlanner`` (ROS explore_lite's cost and defaults)."""
-
-    potential_scale: float = 3.0
-    """weight of the path length, per m"""
-    gain_scale: float = 1.0
-    """weight of the frontier's length, per m"""
-    min_frontier_size_m: float = 0.75
-    """shorter frontiers are ignored, m"""
-
-
-@dataclass
-class BaselinesConfig:
-    """Keyword arguments of each baseline (``explore/baselines``)."""
-
-    random: RandomKwargs = field(default_factory=RandomKwargs)
-    nearest_frontier: NearestPlannerKwargs = field(default_factory=NearestPlannerKwargs)
-    info_gain_frontier: InfoGainPlannerKwargs = field(default_factory=InfoGainPlannerKwargs)
-    explore_lite: ExploreLiteKwargs = field(default_factory=ExploreLiteKwargs)
-    greedy_frontier: FrontierKwargs = field(default_factory=FrontierKwargs)
-    greedy_info_gain_frontier: InfoGainKwargs = field(default_factory=InfoGainKwargs)
+BaselinesConfig = make_dataclass(
+    "BaselinesConfig",
+    [
+        (name, entry.settings, field(default_factory=entry.settings))
+        for name, entry in PLANNERS.items()
+    ],
+    namespace={
+        "__doc__": "The settings of each baseline, by name (``explore.baselines.PLANNERS``: one "
+        "node per registered planner, typed by its settings dataclass, which checks its own "
+        "ranges)."
+    },
+)
 
 
 @dataclass
@@ -677,10 +609,10 @@ def eval_config_problems(cfg: DictConfig) -> list[str]:
     else:
         problems += _built_problems(
             {
-                f"baselines.{name}": lambda name=name, kwargs=kwargs: make_baseline(
-                    name, params, **kwargs
+                f"baselines.{name}": lambda name=name, values=values: PLANNERS.build(
+                    name, params, **values
                 )
-                for name, kwargs in OmegaConf.to_container(cfg.baselines).items()
+                for name, values in OmegaConf.to_container(cfg.baselines).items()
             }
         )
     if cfg.env.source == "houseexpo":

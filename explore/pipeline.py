@@ -34,7 +34,7 @@ from torchrl.envs import (
     TransformedEnv,
 )
 
-from explore.baselines import NearestFrontierPolicy, make_baseline
+from explore.baselines import make_baseline
 from explore.contract import (
     BELIEF_KEY,
     EPISODE_REWARD_KEY,
@@ -164,8 +164,8 @@ def make_planner_hint(cfg: DictConfig, params: SimParams) -> PlannerHintTransfor
     with its tuned defaults, and ``min_cluster_cells`` but for ``explore_lite``)."""
     hint = cfg.planner_hint
     if hint.planner == "greedy_frontier":
-        planner = NearestFrontierPolicy(
-            params, block=hint.block, min_cluster_cells=hint.min_cluster_cells
+        planner = make_baseline(
+            hint.planner, params, block=hint.block, min_cluster_cells=hint.min_cluster_cells
         )
     elif hint.planner == "explore_lite":  # it sizes frontiers by its min_frontier_size_m
         planner = make_baseline(hint.planner, params)

@@ -7,9 +7,11 @@ import torch
 from tensordict import TensorDict
 
 from explore.baselines import (
+    GreedyInfoGainSettings,
     InfoGainFrontierPolicy,
     NearestFrontierPolicy,
     RandomPolicy,
+    RandomSettings,
     make_baseline,
 )
 from explore.contract import (
@@ -80,7 +82,7 @@ def test_info_gain_picks_the_frontier_with_more_to_see_and_nearest_the_closer_on
     assert first_action(NearestFrontierPolicy(PARAMS), belief) == TURN_LEFT  # west: the pocket
     assert first_action(InfoGainFrontierPolicy(PARAMS), belief) == TURN_RIGHT  # east: the hall
     # with path length weighted heavily (eq. 1's lambda) the near pocket wins again
-    heavy = InfoGainFrontierPolicy(PARAMS, lambda_=100.0)
+    heavy = InfoGainFrontierPolicy(PARAMS, GreedyInfoGainSettings(lambda_=100.0))
     assert first_action(heavy, belief) == TURN_LEFT
 
 
@@ -122,22 +124,22 @@ def test_reset_forgets_goals_and_is_init_resets_rows():
 
 def test_random_policy_is_uniform_and_reproducible_per_map():
     td = TensorDict({MAP_INDEX_KEY: torch.arange(64)[:, None]}, batch_size=[64])
-    policy = RandomPolicy(seed=3)
+    policy = RandomPolicy(PARAMS, RandomSettings(seed=3))
     actions = torch.stack([policy(td.clone())["action"] for _ in range(50)])  # [50, 64]
     counts = torch.bincount(actions.flatten(), minlength=3).float() / actions.numel()
     assert (counts - 1 / 3).abs().max() < 0.05
     # the same map gets the same actions in another batch layout; another seed, others
-    solo = RandomPolicy(seed=3)
+    solo = RandomPolicy(PARAMS, RandomSettings(seed=3))
     td5 = TensorDict({MAP_INDEX_KEY: torch.tensor([[5]])}, batch_size=[1])
     assert torch.equal(torch.cat([solo(td5.clone())["action"] for _ in range(50)]), actions[:, 5])
-    other = RandomPolicy(seed=4)
+    other = RandomPolicy(PARAMS, RandomSettings(seed=4))
     assert not torch.equal(torch.stack([other(td.clone())["action"] for _ in range(50)]), actions)
 
 
 def test_make_baseline_knows_every_name():
     assert isinstance(make_baseline("greedy_frontier", PARAMS), NearestFrontierPolicy)
     assert make_baseline("info_gain_frontier", PARAMS, lambda_=2.0).lambda_ == 2.0
-    with pytest.raises(ValueError, match="unknown baseline"):
+    with pytest.raises(ValueError, match="unknown planner 'oracle'"):
         make_baseline("oracle", PARAMS)
 
 

@@ -71,7 +71,10 @@ def test_a_misspelt_key_or_a_wrong_type_fails_at_compose_time(override):
         ("eval.num_envs=5", "eval.num_envs=5 is more than the env.eval_num_maps=4 held-out"),
         ("env.sim.turn_deg=7", "env.sim: SimParams.turn_deg=7.0 must divide 360 degrees"),
         ("env.frontier_field.block=16", "env.frontier_field: block must be in [1, 15]"),
-        ("env.planner_hint.min_cluster_cells=0", "env.planner_hint: block and min_cluster_cells"),
+        (
+            "env.planner_hint.min_cluster_cells=0",
+            "env.planner_hint: GreedyFrontierSettings.min_cluster_cells=0 must be >= 1",
+        ),
         ("env.apf.xi=0", "env.apf: "),
         ("env.frontier_field.progress_coef=1", "progress_coef > 0 needs env.frontier_field"),
         ("resume=/nonexistent/last.pt", "resume='/nonexistent/last.pt': no such checkpoint"),
@@ -104,7 +107,7 @@ def test_eval_config_ranges_and_baseline_arguments_are_checked():
         validate_eval_config(cfg)
     lines = [line.strip() for line in str(error.value).splitlines()[1:]]
     assert lines[0] == "maps.limit=0 must be >= 1" and lines[1] == "steps=0 must be >= 1"
-    assert lines[2].startswith("baselines.greedy_frontier: block and min_cluster_cells")
+    assert lines[2] == "baselines.greedy_frontier: GreedyFrontierSettings.block=0 must be >= 1"
 
 
 def test_eval_compare_to_must_be_an_evaluated_policy():

@@ -12,6 +12,7 @@ from explore.baselines import (
     InfoGainFrontierPlanner,
     NearestFrontierPlanner,
     NearestFrontierPolicy,
+    NearestFrontierSettings,
     make_baseline,
 )
 from explore.contract import ACTION_MASK_KEY, FORWARD, FREE, OCCUPIED, PLANNER_ACTION_KEY
@@ -154,4 +155,4 @@ def test_registry_keeps_the_greedy_planners_under_their_own_names():
     lite = make_baseline("explore_lite", PARAMS, min_frontier_size_m=0.5)
     assert lite.min_cluster_cells == 8
     with pytest.raises(ValueError, match="view_margin_m"):
-        NearestFrontierPlanner(PARAMS, view_margin_m=2.0)
+        NearestFrontierPlanner(PARAMS, NearestFrontierSettings(view_margin_m=2.0))

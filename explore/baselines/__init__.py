@@ -1,6 +1,6 @@
 """Classical exploration baselines as TorchRL policies over the same env as the learned ones.
 
-``make_baseline(name, params, **kwargs)`` builds one by name (:data:`BASELINES`):
+:data:`PLANNERS` knows each by name, with its settings dataclass (declared next to its class):
 
 * ``nearest_frontier``, ``info_gain_frontier``, ``explore_lite``: frontier exploration planned
   over the robot's real moves to poses that see the frontier
@@ -8,57 +8,77 @@
 * ``greedy_frontier``, ``greedy_info_gain_frontier``: the earlier planners that follow a block
   wavefront greedily one move at a time (:mod:`explore.baselines.frontier`; the shipped policy's
   planner hint was trained with ``greedy_frontier``);
-* ``random``: uniform random actions.
+* ``random``: uniform random actions (:mod:`explore.baselines.uniform`).
+
+``PLANNERS.build(name, params, **values)`` (or :func:`make_baseline`) builds one from its
+settings' defaults overridden by ``values``.
 """
 
 from typing import Any
 
 from tensordict.nn import TensorDictModuleBase
 
-from explore.baselines.frontier import FrontierPolicy, InfoGainFrontierPolicy, NearestFrontierPolicy
+from explore.baselines.frontier import (
+    FrontierPolicy,
+    GreedyFrontierSettings,
+    GreedyInfoGainSettings,
+    InfoGainFrontierPolicy,
+    NearestFrontierPolicy,
+)
 from explore.baselines.motion_planners import (
     ExploreLitePlanner,
+    ExploreLiteSettings,
     InfoGainFrontierPlanner,
+    InfoGainFrontierSettings,
     MotionFrontierPlanner,
+    MotionPlannerSettings,
     NearestFrontierPlanner,
+    NearestFrontierSettings,
 )
-from explore.baselines.uniform import RandomPolicy
+from explore.baselines.uniform import RandomPolicy, RandomSettings
+from explore.registry import Registry
 from explore.sim.params import SimParams
 
 __all__ = [
     "BASELINES",
+    "PLANNERS",
     "ExploreLitePlanner",
+    "ExploreLiteSettings",
     "FrontierPolicy",
+    "GreedyFrontierSettings",
+    "GreedyInfoGainSettings",
     "InfoGainFrontierPlanner",
     "InfoGainFrontierPolicy",
+    "InfoGainFrontierSettings",
     "MotionFrontierPlanner",
+    "MotionPlannerSettings",
     "NearestFrontierPlanner",
     "NearestFrontierPolicy",
+    "NearestFrontierSettings",
     "RandomPolicy",
+    "RandomSettings",
     "make_baseline",
 ]
 
-_CLASSES = {
-    "nearest_frontier": NearestFrontierPlanner,
-    "info_gain_frontier": InfoGainFrontierPlanner,
-    "explore_lite": ExploreLitePlanner,
-    "greedy_frontier": NearestFrontierPolicy,
-    "greedy_info_gain_frontier": InfoGainFrontierPolicy,
-}
+PLANNERS = Registry("planner")
+"""Every baseline by name: ``PLANNERS[name].settings`` is its settings dataclass,
+``PLANNERS.build(name, params, **values)`` builds it."""
+PLANNERS.register("random", RandomPolicy, RandomSettings)
+PLANNERS.register("nearest_frontier", NearestFrontierPlanner, NearestFrontierSettings)
+PLANNERS.register("info_gain_frontier", InfoGainFrontierPlanner, InfoGainFrontierSettings)
+PLANNERS.register("explore_lite", ExploreLitePlanner, ExploreLiteSettings)
+PLANNERS.register("greedy_frontier", NearestFrontierPolicy, GreedyFrontierSettings)
+PLANNERS.register("greedy_info_gain_frontier", InfoGainFrontierPolicy, GreedyInfoGainSettings)
 
-BASELINES = ("random", *_CLASSES)
-"""Names :func:`make_baseline` knows."""
+BASELINES = tuple(PLANNERS)
+"""The names :data:`PLANNERS` knows, in registration order."""
 
 
-def make_baseline(name: str, params: SimParams, **kwargs: Any) -> TensorDictModuleBase:
-    """The baseline ``name`` with its keyword arguments (``random``: ``seed``; the others: their
-    class's constructor arguments after ``params``).
+def make_baseline(name: str, params: SimParams, **values: Any) -> TensorDictModuleBase:
+    """The baseline ``name`` for ``params``, its settings' defaults overridden by ``values``
+    (:meth:`explore.registry.Registry.build` of :data:`PLANNERS`).
 
     Raises:
-        ValueError: unknown ``name``.
+        ValueError: unknown ``name`` or setting, or a value its settings refuse.
     """
-    if name == "random":
-        return RandomPolicy(**kwargs)
-    if name in _CLASSES:
-        return _CLASSES[name](params, **kwargs)
-    raise ValueError(f"unknown baseline {name!r}; valid names: {', '.join(BASELINES)}")
+    return PLANNERS.build(name, params, **values)

@@ -31,12 +31,14 @@ the rest of the episode. Rows without any candidate turn in place.
 """
 
 import math
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from explore.baselines.settings_checks import check_at_least, check_within
 from explore.contract import (
     BELIEF_KEY,
     COLLIDED_KEY,
@@ -64,40 +66,58 @@ from explore.sim.planning import (
 )
 
 
+@dataclass
+class GreedyFrontierSettings:
+    """Settings of the greedy frontier policies (:class:`FrontierPolicy`)."""
+
+    block: int = 4
+    """planning block side, cells (0.25 m at the houseexpo preset)"""
+    min_cluster_cells: int = 8
+    """smallest frontier cluster worth a visit, cells"""
+    face_deg: float = 45.0
+    """a reached goal counts as faced when its bearing is within this angle of the heading"""
+    max_escapes: int = 4
+    """steps allowed per goal towards a free move that gets no closer to it, when no move does
+    and the goal is beyond laser range; then the goal is abandoned once faced"""
+
+    def __post_init__(self) -> None:
+        check_at_least(self, 1, "block", "min_cluster_cells")
+        check_at_least(self, 0, "max_escapes")
+        check_within(self, "face_deg", 0.0, 180.0)
+
+
+@dataclass
+class GreedyInfoGainSettings(GreedyFrontierSettings):
+    """Settings of :class:`InfoGainFrontierPolicy`."""
+
+    lambda_: float = 1.0
+    """the reference paper's eq. 1: I(x) - lambda_ L(x); m^2 of unknown area per m of path"""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_at_least(self, 0, "lambda_")
+
+
 class FrontierPolicy(TensorDictModuleBase):
     """Frontier exploration over the known map (see the module docstring); subclasses choose
     the goal by :meth:`goal_scores`.
 
     Args:
         params: the env's simulator parameters (motion, robot radius, laser range, cell size).
-        block: planning block side in cells (4 = 0.25 m at the ``houseexpo`` preset).
-        min_cluster_cells: smallest frontier cluster worth a visit, in frontier cells.
-        face_deg: a reached goal counts as faced when its bearing is within this angle of the
-            heading.
-        max_escapes: steps allowed per goal towards a free move that gets no closer to it, when
-            no move does and the goal is beyond laser range; then the goal is abandoned once
-            faced.
+        settings: :class:`GreedyFrontierSettings` (None: the defaults).
     """
 
-    def __init__(
-        self,
-        params: SimParams,
-        block: int = 4,
-        min_cluster_cells: int = 8,
-        face_deg: float = 45.0,
-        max_escapes: int = 4,
-    ) -> None:
+    def __init__(self, params: SimParams, settings: GreedyFrontierSettings | None = None) -> None:
         super().__init__()
-        if block < 1 or min_cluster_cells < 1:
-            raise ValueError(
-                f"block and min_cluster_cells must be >= 1, got {block}, {min_cluster_cells}"
-            )
+        settings = GreedyFrontierSettings() if settings is None else settings
         self.in_keys = [BELIEF_KEY, POSE_KEY, COLLIDED_KEY]
         self.out_keys = ["action"]
         self.params = params
-        self.block = block
-        self.min_cluster_cells = min_cluster_cells
-        self.face_rad = math.radians(face_deg)
+        self.settings = settings
+        self.block = settings.block
+        self.min_cluster_cells = settings.min_cluster_cells
+        self.face_rad = math.radians(settings.face_deg)
+        self.max_escapes = settings.max_escapes
         self._disc = torch.as_tensor(disc_offsets(params.robot_radius_cells))
         num_sub = max(1, math.ceil(params.forward_cells / params.robot_radius_cells - 1e-9))
         self._fractions = torch.arange(1, num_sub + 1, dtype=torch.float32) / num_sub
@@ -106,7 +126,6 @@ class FrontierPolicy(TensorDictModuleBase):
         self._abandoned: torch.Tensor | None = None  # [B, h, w] bool
         self._blocked: torch.Tensor | None = None  # [B, H, W] bool cells that caused collisions
         self._stuck: torch.Tensor | None = None  # [B] int64 escape moves towards the goal
-        self.max_escapes = max_escapes
 
     # ------------------------------------------------------------------ state
     def reset(self, mask: torch.Tensor | None = None) -> None:
@@ -433,24 +452,15 @@ class InfoGainFrontierPolicy(FrontierPolicy):
     path length to it (m).
 
     Args:
-        lambda_: weight of the path length, m^2 per m.
-        (others: see :class:`FrontierPolicy`)
+        params: as :class:`FrontierPolicy`.
+        settings: :class:`GreedyInfoGainSettings` (None: the defaults).
     """
 
-    def __init__(
-        self,
-        params: SimParams,
-        lambda_: float = 1.0,
-        block: int = 4,
-        min_cluster_cells: int = 8,
-        face_deg: float = 45.0,
-        max_escapes: int = 4,
-    ) -> None:
-        super().__init__(params, block, min_cluster_cells, face_deg, max_escapes)
-        if lambda_ < 0:
-            raise ValueError(f"lambda_ must be >= 0, got {lambda_}")
-        self.lambda_ = lambda_
-        radius = params.laser_range_cells / block
+    def __init__(self, params: SimParams, settings: GreedyInfoGainSettings | None = None) -> None:
+        settings = GreedyInfoGainSettings() if settings is None else settings
+        super().__init__(params, settings)
+        self.lambda_ = settings.lambda_
+        radius = params.laser_range_cells / self.block
         reach = math.floor(radius)
         d = torch.arange(-reach, reach + 1, dtype=torch.float32)
         self._kernel = ((d[:, None] ** 2 + d[None, :] ** 2) <= radius**2).float()[None, None]

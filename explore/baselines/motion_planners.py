@@ -52,6 +52,7 @@ has a way back; a row whose plans all fail turns in place (no goal) instead of w
 
 import math
 import threading
+from dataclasses import dataclass
 
 import numba
 import numpy as np
@@ -59,6 +60,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from explore.baselines.settings_checks import check_at_least
 from explore.contract import (
     BELIEF_KEY,
     COLLIDED_KEY,
@@ -532,53 +534,102 @@ def _blacklist_around(blacklist: np.ndarray, belief: np.ndarray, cell: int) -> N
                 blacklist[r, c] = True
 
 
+@dataclass
+class MotionPlannerSettings:
+    """Settings every planner over the robot's real moves has (:class:`MotionFrontierPlanner`)."""
+
+    view_margin_m: float = 0.875
+    """a viewing pose reveals an unknown cell at most ``laser range - margin`` away, m (less
+    than the laser range)"""
+    min_gain_cells: int = 30
+    """the search goes to the nearest pose whose laser reveals at least this many unknown cells
+    behind target frontier cells (counted per beam-tree node), and to the nearest that reveals
+    any when none does"""
+    timeout_steps: int = 10
+    """progress timeout: steps past the plan's length before its target is blacklisted"""
+    max_expansions: int = 200_000
+    """A* states expanded per search before it gives up"""
+    max_tries: int = 3
+    """searches per row and step (a failed choice is blacklisted, the next tried)"""
+    forgive_m2: float = 1.0
+    """blacklisted cells are forgiven when no cluster is left and the known area has grown by
+    at least this much since the last forgiveness, m^2"""
+
+    def __post_init__(self) -> None:
+        check_at_least(self, 1, "min_gain_cells", "max_expansions", "max_tries")
+        check_at_least(self, 0, "view_margin_m", "timeout_steps", "forgive_m2")
+
+
+@dataclass
+class NearestFrontierSettings(MotionPlannerSettings):
+    """Settings of :class:`NearestFrontierPlanner`."""
+
+    min_cluster_cells: int = 8
+    """smallest frontier cluster worth a visit, cells"""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_at_least(self, 1, "min_cluster_cells")
+
+
+@dataclass
+class InfoGainFrontierSettings(NearestFrontierSettings):
+    """Settings of :class:`InfoGainFrontierPlanner`."""
+
+    lambda_: float = 4.0
+    """the reference paper's eq. 1: I(x) - lambda_ L(x); m^2 of unknown area per m of path"""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_at_least(self, 0, "lambda_")
+
+
+@dataclass
+class ExploreLiteSettings(MotionPlannerSettings):
+    """Settings of :class:`ExploreLitePlanner` (ROS explore_lite's cost and defaults); its
+    smallest cluster follows from ``min_frontier_size_m``."""
+
+    potential_scale: float = 3.0
+    """weight of the path length, per m (explore_lite's default 3.0)"""
+    gain_scale: float = 1.0
+    """weight of the frontier's length, per m (explore_lite's default 1.0)"""
+    min_frontier_size_m: float = 0.75
+    """shorter frontiers are ignored, m (explore_lite's 0.75)"""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_at_least(self, 0, "potential_scale", "gain_scale", "min_frontier_size_m")
+
+
 class MotionFrontierPlanner(TensorDictModuleBase):
     """Frontier exploration planned over the robot's real moves (module docstring); subclasses
-    fix the objective.
+    fix the objective and the smallest cluster.
 
     Args:
         params: the env's simulator parameters (motion, robot, laser, cell size, margin).
+        settings: the subclass's settings (a :class:`MotionPlannerSettings`).
         min_cluster_cells: smallest frontier cluster worth a visit, cells.
-        view_margin_m: a viewing pose reveals an unknown cell at most ``laser range - margin``
-            away, metres.
-        timeout_steps: progress timeout: steps past the plan's length before its target is
-            blacklisted.
-        max_expansions: A* states expanded per search before it gives up.
-        max_tries: searches per row and step (a failed choice is blacklisted, the next tried).
-        forgive_m2: blacklisted cells are forgiven when no cluster is left and the known area
-            has grown by at least this much since the last forgiveness, m^2.
-        min_gain_cells: the search goes to the nearest pose whose laser reveals at least this
-            many unknown cells behind target frontier cells (counted per beam-tree node), and to
-            the nearest that reveals any when none does.
+
+    Raises:
+        ValueError: ``settings.view_margin_m`` is not less than the laser range.
     """
 
     objective = NEAREST
 
     def __init__(
-        self,
-        params: SimParams,
-        min_cluster_cells: int = 8,
-        view_margin_m: float = 0.875,
-        timeout_steps: int = 10,
-        max_expansions: int = 200_000,
-        max_tries: int = 3,
-        forgive_m2: float = 1.0,
-        min_gain_cells: int = 30,
+        self, params: SimParams, settings: MotionPlannerSettings, min_cluster_cells: int
     ) -> None:
         super().__init__()
-        if min(min_cluster_cells, max_expansions, max_tries, min_gain_cells) < 1:
+        if settings.view_margin_m >= params.laser_range_m:
             raise ValueError(
-                "min_cluster_cells, max_expansions, max_tries and min_gain_cells must be >= 1, "
-                f"got {min_cluster_cells}, {max_expansions}, {max_tries}, {min_gain_cells}"
+                f"view_margin_m={settings.view_margin_m} must be less than the laser range "
+                f"{params.laser_range_m} m"
             )
-        if timeout_steps < 0 or forgive_m2 < 0:
-            raise ValueError(
-                f"timeout_steps and forgive_m2 must be >= 0, got {timeout_steps}, {forgive_m2}"
-            )
-        if not 0 <= view_margin_m < params.laser_range_m:
-            raise ValueError(
-                f"view_margin_m must be in [0, {params.laser_range_m}), got {view_margin_m}"
-            )
+        view_margin_m = settings.view_margin_m
+        max_expansions, max_tries = settings.max_expansions, settings.max_tries
+        timeout_steps, forgive_m2 = settings.timeout_steps, settings.forgive_m2
+        min_gain_cells = settings.min_gain_cells
+        self.settings = settings
         self.in_keys = [BELIEF_KEY, POSE_KEY, COLLIDED_KEY]
         self.out_keys = ["action"]
         self.params = params
@@ -754,27 +805,35 @@ class MotionFrontierPlanner(TensorDictModuleBase):
 
 class NearestFrontierPlanner(MotionFrontierPlanner):
     """Yamauchi's nearest frontier: the viewing pose that the fewest steps reach, over every
-    frontier cluster (one A*). Arguments: :class:`MotionFrontierPlanner`."""
+    frontier cluster (one A*).
+
+    Args:
+        params: as :class:`MotionFrontierPlanner`.
+        settings: :class:`NearestFrontierSettings` (None: the defaults).
+    """
 
     objective = NEAREST
 
+    def __init__(self, params: SimParams, settings: NearestFrontierSettings | None = None) -> None:
+        settings = NearestFrontierSettings() if settings is None else settings
+        super().__init__(params, settings, settings.min_cluster_cells)
 
-class InfoGainFrontierPlanner(MotionFrontierPlanner):
+
+class InfoGainFrontierPlanner(NearestFrontierPlanner):
     """The reference paper's equation 1: the cluster maximising ``I(x) - lambda_ L(x)`` (module
     docstring), then the nearest of its viewing poses.
 
     Args:
-        lambda_: weight of the path length, m^2 per m.
-        (others: :class:`MotionFrontierPlanner`)
+        params: as :class:`MotionFrontierPlanner`.
+        settings: :class:`InfoGainFrontierSettings` (None: the defaults).
     """
 
     objective = INFO_GAIN
 
-    def __init__(self, params: SimParams, lambda_: float = 4.0, **kwargs) -> None:
-        if lambda_ < 0:
-            raise ValueError(f"lambda_ must be >= 0, got {lambda_}")
-        self.lambda_ = lambda_
-        super().__init__(params, **kwargs)
+    def __init__(self, params: SimParams, settings: InfoGainFrontierSettings | None = None) -> None:
+        settings = InfoGainFrontierSettings() if settings is None else settings
+        self.lambda_ = settings.lambda_
+        super().__init__(params, settings)
 
     def _objective_config(self) -> tuple[float, float, float]:
         return self.lambda_, 0.0, 0.0
@@ -786,33 +845,19 @@ class ExploreLitePlanner(MotionFrontierPlanner):
     ``min_frontier_size_m`` ignored, then the nearest of its viewing poses.
 
     Args:
-        potential_scale: weight of the path length (explore_lite's default 3.0).
-        gain_scale: weight of the frontier's length (explore_lite's default 1.0).
-        min_frontier_size_m: smallest frontier considered, metres (explore_lite's 0.75).
-        (others: :class:`MotionFrontierPlanner`, but ``min_cluster_cells`` follows from
-        ``min_frontier_size_m``)
+        params: as :class:`MotionFrontierPlanner`.
+        settings: :class:`ExploreLiteSettings` (None: the defaults).
     """
 
     objective = EXPLORE_LITE
 
-    def __init__(
-        self,
-        params: SimParams,
-        potential_scale: float = 3.0,
-        gain_scale: float = 1.0,
-        min_frontier_size_m: float = 0.75,
-        **kwargs,
-    ) -> None:
-        if potential_scale < 0 or gain_scale < 0 or min_frontier_size_m < 0:
-            raise ValueError(
-                "potential_scale, gain_scale and min_frontier_size_m must be >= 0, got "
-                f"{potential_scale}, {gain_scale}, {min_frontier_size_m}"
-            )
-        self.potential_scale = potential_scale
-        self.gain_scale = gain_scale
-        self.min_frontier_size_m = min_frontier_size_m
-        cells = max(1, math.ceil(min_frontier_size_m * params.cells_per_m - 1e-9))
-        super().__init__(params, min_cluster_cells=cells, **kwargs)
+    def __init__(self, params: SimParams, settings: ExploreLiteSettings | None = None) -> None:
+        settings = ExploreLiteSettings() if settings is None else settings
+        self.potential_scale = settings.potential_scale
+        self.gain_scale = settings.gain_scale
+        self.min_frontier_size_m = settings.min_frontier_size_m
+        cells = max(1, math.ceil(settings.min_frontier_size_m * params.cells_per_m - 1e-9))
+        super().__init__(params, settings, cells)
 
     def _objective_config(self) -> tuple[float, float, float]:
         return 0.0, self.potential_scale, self.gain_scale

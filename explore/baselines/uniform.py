@@ -1,11 +1,26 @@
 """Uniform random actions, reproducible per episode."""
 
+from dataclasses import dataclass
+
 import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from explore.baselines.settings_checks import check_at_least
 from explore.contract import IS_INIT_KEY, MAP_INDEX_KEY, NUM_ACTIONS
+from explore.sim.params import SimParams
 from explore.sim.spawn import hash31
+
+
+@dataclass
+class RandomSettings:
+    """Settings of :class:`RandomPolicy`."""
+
+    seed: int = 0
+    """the actions' seed: another seed, other actions on the same maps"""
+
+    def __post_init__(self) -> None:
+        check_at_least(self, 0, "seed")
 
 
 class RandomPolicy(TensorDictModuleBase):
@@ -15,14 +30,18 @@ class RandomPolicy(TensorDictModuleBase):
     Reads ``map_index [B, 1]`` (0 for every row if absent), writes ``action [B]`` int64 in
     ``[0, NUM_ACTIONS)``. The step counters reset with :meth:`reset` or an ``is_init [B, 1]``
     entry.
+
+    Args:
+        params: the env's simulator parameters (unused: the actions do not depend on them; the
+            argument every planner takes).
+        settings: :class:`RandomSettings` (None: the defaults).
     """
 
-    def __init__(self, seed: int = 0, num_actions: int = NUM_ACTIONS) -> None:
+    def __init__(self, params: SimParams | None = None, settings: RandomSettings | None = None):
         super().__init__()
         self.in_keys = [MAP_INDEX_KEY]
         self.out_keys = ["action"]
-        self.seed = seed
-        self.num_actions = num_actions
+        self.settings = RandomSettings() if settings is None else settings
         self._step: torch.Tensor | None = None  # [B] int64 steps taken in the episode
 
     def reset(self, mask: torch.Tensor | None = None) -> None:
@@ -43,8 +62,8 @@ class RandomPolicy(TensorDictModuleBase):
             map_index = tensordict.get(MAP_INDEX_KEY).reshape(num).to(torch.int64)
         else:
             map_index = torch.zeros(num, dtype=torch.int64, device=device)
-        seed = torch.full_like(map_index, self.seed)
-        action = hash31(seed, map_index, self._step) % self.num_actions
+        seed = torch.full_like(map_index, self.settings.seed)
+        action = hash31(seed, map_index, self._step) % NUM_ACTIONS
         self._step += 1
         tensordict.set("action", action)
         return tensordict
