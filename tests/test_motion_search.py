@@ -5,14 +5,10 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from explore.contract import FORWARD, FREE, OCCUPIED, TURN_LEFT, TURN_RIGHT, UNKNOWN
-from explore.envs import GridExplorerEnv
-from explore.maps import MapSet, generate_floor_plan
-from explore.sim.frontier import frontier_mask
-from explore.sim.geometry import disc_offsets
-from explore.sim.motion_search import (
+from explore.baselines.motion_search import (
     FAR,
     SIDE,
+    SearchConfig,
     cast_view,
     field_bound,
     field_open,
@@ -29,6 +25,11 @@ from explore.sim.motion_search import (
     step_reach,
     update_layers,
 )
+from explore.contract import FORWARD, FREE, OCCUPIED, TURN_LEFT, TURN_RIGHT, UNKNOWN
+from explore.envs import GridExplorerEnv
+from explore.maps import MapSet, generate_floor_plan
+from explore.sim.frontier import frontier_mask
+from explore.sim.geometry import disc_offsets
 from explore.sim.params import SimParams
 
 PARAMS = SimParams(coverage_threshold=None)
@@ -56,34 +57,22 @@ def search(belief, target, start, heading, stamp=1, work=None):
     slack = int((offset + 2 * reach) * SIDE)
     sources = np.flatnonzero(target)
     field = field_scratch(belief.size)
-    field_open(sources, False, robot, slack, *field)
-    field_bound(belief, fits, *field)
+    field_open(sources, False, robot, slack, field)
+    field_bound(belief, fits, field)
     padded = np.float32(start[0]) + TABLES.margin, np.float32(start[1]) + TABLES.margin
+    config = SearchConfig(VIEW_RANGE2, offset, reach, 200_000)
     return pose_search(
         belief,
         fits,
         target,
-        *field,
+        field,
         np.float32(padded[0]),
         np.float32(padded[1]),
         heading,
-        TABLES.substeps,
-        TABLES.margin,
-        TABLES.node_dr,
-        TABLES.node_dc,
-        TABLES.node_parent,
-        TABLES.node_sector,
-        TABLES.node_dist2,
-        TABLES.node_skip,
-        TABLES.node_rank,
-        TABLES.node_reach2,
-        TABLES.view_mask,
-        VIEW_RANGE2,
+        TABLES,
+        config,
         1,
-        offset,
-        reach,
-        200_000,
-        *work.values(),
+        work,
         stamp,
     )
 
@@ -93,23 +82,7 @@ def cast_from(belief, target, r, c):
     the first unknown cell it reveals and how many (``[headings]`` int64 each)."""
     u = np.zeros(TABLES.num_headings, dtype=np.int64)
     count = np.zeros(TABLES.num_headings, dtype=np.int64)
-    mask = cast_view(
-        belief,
-        target,
-        r,
-        c,
-        TABLES.node_dr,
-        TABLES.node_dc,
-        TABLES.node_parent,
-        TABLES.node_sector,
-        TABLES.node_dist2,
-        TABLES.node_skip,
-        TABLES.node_rank,
-        TABLES.node_reach2,
-        VIEW_RANGE2,
-        u,
-        count,
-    )
+    mask = cast_view(belief, target, r, c, TABLES, VIEW_RANGE2, u, count)
     return mask, u, count
 
 
@@ -345,12 +318,12 @@ def test_field_grown_on_demand_gives_the_geodesic_distances():
             (np.array([robot]), True, -1, 0),
         ):
             expected = geodesic(belief, fits, sources, directed, stop, slack)
-            field_open(sources, directed, stop, slack, *field)
+            field_open(sources, directed, stop, slack, field)
             if stop >= 0:
                 d = expected[stop]
-                assert field_bound(belief, fits, *field) == (FAR if d >= FAR else 2 * d + slack)
+                assert field_bound(belief, fits, field) == (FAR if d >= FAR else 2 * d + slack)
             cells = rng.permutation(belief.size)[:3000]
-            got = [field_value(belief, fits, int(cell), *field) for cell in cells]
+            got = [field_value(belief, fits, int(cell), field) for cell in cells]
             np.testing.assert_array_equal(got, expected[cells])
             checked += int((expected[cells] < FAR).sum())
     assert checked > 1000

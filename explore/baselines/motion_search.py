@@ -30,7 +30,7 @@ diagonal step between cells whose two shared neighbours are free too).
 """
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -52,9 +52,9 @@ FAR = np.int32(2**30)
 _KEY_BITS = 23  # A* heap entries: (f, -g) above the state key
 
 
-@dataclass(frozen=True)
-class SearchTables:
-    """Everything the kernels need from the simulator parameters, as numpy arrays.
+class SearchTables(NamedTuple):
+    """Everything the kernels need from the simulator parameters, as numpy arrays (a named
+    tuple, which the kernels take as one argument).
 
     Attributes:
         substeps: ``[K, S, 2]`` float32 displacement of each forward sub-step for each of the
@@ -431,11 +431,30 @@ FIELD_META = 7 + _BUCKETS
 """Length of a geodesic field's ``meta`` array (:func:`field_open`)."""
 
 
+class GeodesicField(NamedTuple):
+    """A chamfer geodesic field grown on demand (:func:`field_open`), over maps of ``H * W``
+    cells.
+
+    Attributes:
+        dist: ``[H * W]`` int32 tentative distances, :data:`FAR` where not reached yet.
+        buckets: ``[_BUCKETS, H * W]`` int32 the cells waiting at each distance (a cell enters
+            a bucket at most once per distance).
+        touched: ``[H * W]`` int64 the cells whose ``dist`` was set.
+        meta: ``[FIELD_META]`` int64: cells waiting, stop bound (:data:`FAR` until the stop
+            cell is settled), touched count, stop cell, slack, directed, the distance being
+            settled, then the size of each bucket.
+    """
+
+    dist: np.ndarray
+    buckets: np.ndarray
+    touched: np.ndarray
+    meta: np.ndarray
+
+
 @numba.njit(cache=True, nogil=True)
-def field_scratch(cells: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Empty ``(dist, buckets, touched, meta)`` of :func:`field_open` for maps of ``cells``
-    cells."""
-    return (
+def field_scratch(cells: int) -> GeodesicField:
+    """An empty :class:`GeodesicField` for maps of ``cells`` cells."""
+    return GeodesicField(
         np.full(cells, FAR, dtype=np.int32),
         np.empty((_BUCKETS, cells), dtype=np.int32),
         np.empty(cells, dtype=np.int64),
@@ -443,34 +462,68 @@ def field_scratch(cells: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.nd
     )
 
 
-def search_scratch(cells: int, num_headings: int, max_expansions: int) -> dict[str, np.ndarray]:
-    """Empty scratch of :func:`pose_search` for maps of ``cells`` cells and ``max_expansions``,
-    in the order of its arguments ``scratch_g`` .. ``heap``; reused across searches (each
-    search's ``stamp`` tells its entries from older ones)."""
+class SearchScratch(NamedTuple):
+    """The scratch of :func:`pose_search` over maps of ``H * W`` cells and ``K`` headings,
+    reused across searches: an entry is valid where its stamp equals the search's ``stamp``.
+
+    Attributes:
+        g: ``[H * W * K]`` int32 steps from the start to each state.
+        stamp: ``[H * W * K]`` int32 the search that wrote the state's entries.
+        parent: ``[H * W * K]`` int32 parent state * 4 + the action from it.
+        pos: ``[H * W * K, 2]`` float32 padded position of the best path to each state.
+        cast_stamp: ``[H * W]`` int32 the search that cast from the cell (:func:`cast_view`).
+        cast_mask: ``[H * W]`` int64 the seeing sectors' bit mask of each cast cell.
+        cast_u: ``[H * W, K]`` int64 the unknown cell each seeing sector reveals.
+        cast_count: ``[H * W, K]`` int64 how many unknown cells each sector reveals.
+        heap: ``[3 max_expansions + 8]`` int64 the A* heap.
+    """
+
+    g: np.ndarray
+    stamp: np.ndarray
+    parent: np.ndarray
+    pos: np.ndarray
+    cast_stamp: np.ndarray
+    cast_mask: np.ndarray
+    cast_u: np.ndarray
+    cast_count: np.ndarray
+    heap: np.ndarray
+
+
+def search_scratch(cells: int, num_headings: int, max_expansions: int) -> SearchScratch:
+    """Empty :class:`SearchScratch` for maps of ``cells`` cells and ``max_expansions``."""
     states = cells * num_headings
-    return {
-        "scratch_g": np.zeros(states, dtype=np.int32),
-        "scratch_stamp": np.zeros(states, dtype=np.int32),
-        "scratch_parent": np.zeros(states, dtype=np.int32),
-        "scratch_pos": np.zeros((states, 2), dtype=np.float32),
-        "cast_stamp": np.zeros(cells, dtype=np.int32),
-        "cast_mask": np.zeros(cells, dtype=np.int64),
-        "cast_u": np.zeros((cells, num_headings), dtype=np.int64),
-        "cast_count": np.zeros((cells, num_headings), dtype=np.int64),
-        "search_heap": np.empty(3 * max_expansions + 8, dtype=np.int64),
-    }
+    return SearchScratch(
+        g=np.zeros(states, dtype=np.int32),
+        stamp=np.zeros(states, dtype=np.int32),
+        parent=np.zeros(states, dtype=np.int32),
+        pos=np.zeros((states, 2), dtype=np.float32),
+        cast_stamp=np.zeros(cells, dtype=np.int32),
+        cast_mask=np.zeros(cells, dtype=np.int64),
+        cast_u=np.zeros((cells, num_headings), dtype=np.int64),
+        cast_count=np.zeros((cells, num_headings), dtype=np.int64),
+        heap=np.empty(3 * max_expansions + 8, dtype=np.int64),
+    )
+
+
+class SearchConfig(NamedTuple):
+    """What bounds a :func:`pose_search`, from the planner's settings.
+
+    Attributes:
+        view_range2: squared reach of a viewing pose's beams, cells^2 (:func:`cast_view`).
+        offset: cells of :func:`heuristic_offset`.
+        reach: cells of :func:`step_reach`.
+        max_expansions: the search gives up after this many expanded states.
+    """
+
+    view_range2: float
+    offset: float
+    reach: float
+    max_expansions: int
 
 
 @numba.njit(cache=True, nogil=True)
 def field_open(
-    sources: np.ndarray,
-    directed: bool,
-    stop_cell: int,
-    slack: int,
-    dist: np.ndarray,
-    buckets: np.ndarray,
-    touched: np.ndarray,
-    meta: np.ndarray,
+    sources: np.ndarray, directed: bool, stop_cell: int, slack: int, field: GeodesicField
 ) -> None:
     """Start the chamfer geodesic field of ``sources`` (``[S]`` int64 flat cells at distance 0;
     ``directed``, ``stop_cell``, ``slack``: :func:`geodesic`), to be grown on demand by
@@ -478,18 +531,10 @@ def field_open(
 
     The field grows as Dijkstra's algorithm with a bucket queue (Dial's): chamfer distances
     are integers and a step adds at most :data:`DIAGONAL`, so the cells waiting to be settled
-    lie in ``_BUCKETS`` circular buckets, one per distance.
-
-    Args:
-        dist: ``[H * W]`` int32 tentative distances, :data:`FAR` where not reached yet (all of
-            it before the first call: :func:`field_scratch`).
-        buckets: ``[_BUCKETS, H * W]`` int32 the cells waiting at each distance (a cell enters
-            a bucket at most once per distance).
-        touched: ``[H * W]`` int64 the cells whose ``dist`` was set.
-        meta: ``[FIELD_META]`` int64: cells waiting, stop bound (:data:`FAR` until
-            ``stop_cell`` is settled), touched count, stop cell, slack, directed, the distance
-            being settled, then the size of each bucket.
+    lie in ``_BUCKETS`` circular buckets, one per distance. ``field`` is the scratch it is
+    grown in (:func:`field_scratch` before the first call).
     """
+    dist, buckets, touched, meta = field
     for i in range(meta[2]):
         dist[touched[i]] = FAR
     meta[7:] = 0
@@ -506,18 +551,11 @@ def field_open(
 
 
 @numba.njit(cache=True, nogil=True)
-def _field_grow(
-    belief: np.ndarray,
-    fits: np.ndarray,
-    until: int,
-    dist: np.ndarray,
-    buckets: np.ndarray,
-    touched: np.ndarray,
-    meta: np.ndarray,
-) -> None:
+def _field_grow(belief: np.ndarray, fits: np.ndarray, until: int, field: GeodesicField) -> None:
     """Settle the field's cells in order of distance until the next distance is at least
     ``until``, beyond the stop bound, or no cell waits (:func:`geodesic`)."""
     height, width = belief.shape
+    dist, buckets, touched, meta = field
     waiting, bound, count, stop_cell, directed, d = (
         meta[0],
         meta[1],
@@ -573,39 +611,25 @@ def _field_grow(
 
 
 @numba.njit(cache=True, nogil=True)
-def field_value(
-    belief: np.ndarray,
-    fits: np.ndarray,
-    cell: int,
-    dist: np.ndarray,
-    heap: np.ndarray,
-    touched: np.ndarray,
-    meta: np.ndarray,
-) -> int:
+def field_value(belief: np.ndarray, fits: np.ndarray, cell: int, field: GeodesicField) -> int:
     """The field's distance at flat ``cell``, exactly as :func:`geodesic` gives it (fifths of a
     cell; :data:`FAR` where not reached or beyond the stop bound), growing the field as far as
     that needs: once the next cell to settle is no nearer than ``cell``, ``cell`` is final."""
+    dist = field.dist
     while True:
         d = dist[cell]
-        _field_grow(belief, fits, d, dist, heap, touched, meta)
+        _field_grow(belief, fits, d, field)
         if dist[cell] == d:
             break
-    return dist[cell] if dist[cell] <= meta[1] else FAR
+    return dist[cell] if dist[cell] <= field.meta[1] else FAR
 
 
 @numba.njit(cache=True, nogil=True)
-def field_bound(
-    belief: np.ndarray,
-    fits: np.ndarray,
-    dist: np.ndarray,
-    heap: np.ndarray,
-    touched: np.ndarray,
-    meta: np.ndarray,
-) -> int:
+def field_bound(belief: np.ndarray, fits: np.ndarray, field: GeodesicField) -> int:
     """Settle the stop cell and return the stop bound ``2 d(stop cell) + slack`` (:data:`FAR`
     when the stop cell is not reached): the bound of :func:`geodesic`, from then on in force."""
-    stop = meta[3]
-    d = field_value(belief, fits, stop, dist, heap, touched, meta)
+    meta = field.meta
+    d = field_value(belief, fits, meta[3], field)
     if meta[1] == FAR and d < FAR:
         meta[1] = 2 * d + meta[4]
     return meta[1]
@@ -613,17 +637,13 @@ def field_bound(
 
 @numba.njit(cache=True, nogil=True)
 def field_save(
-    dist: np.ndarray,
-    touched: np.ndarray,
-    meta: np.ndarray,
-    saved_cells: np.ndarray,
-    saved_dist: np.ndarray,
-    saved_meta: np.ndarray,
+    field: GeodesicField, saved_cells: np.ndarray, saved_dist: np.ndarray, saved_meta: np.ndarray
 ) -> bool:
     """Copy the field held in the scratch (:func:`field_open`) into ``saved_cells``,
     ``saved_dist`` (``[C]`` int32: its reached cells and their distances) and ``saved_meta``
     (``[FIELD_META]`` int64), for :func:`field_restore`; False (nothing saved) when it has
     reached more than ``C`` cells."""
+    dist, touched, meta = field.dist, field.touched, field.meta
     count = meta[2]
     if count > saved_cells.shape[0]:
         return False
@@ -640,15 +660,13 @@ def field_restore(
     saved_cells: np.ndarray,
     saved_dist: np.ndarray,
     saved_meta: np.ndarray,
-    dist: np.ndarray,
-    buckets: np.ndarray,
-    touched: np.ndarray,
-    meta: np.ndarray,
+    field: GeodesicField,
 ) -> None:
     """Put a field saved by :func:`field_save` back into the scratch, as if just opened with
     the same sources on the same map but stopped at ``stop_cell``: its settled cells stay
     settled (their distances do not depend on the stop cell), the cells that were waiting
     wait again, and the stop bound is unknown until :func:`field_bound`."""
+    dist, buckets, touched, meta = field
     for i in range(meta[2]):
         dist[touched[i]] = FAR
     count, level = saved_meta[2], saved_meta[6]
@@ -692,10 +710,10 @@ def geodesic(
         ``[H * W]`` int32, :data:`FAR` where not reached (and beyond the stop bound).
     """
     cells = belief.size
-    dist, buckets, touched, meta = field_scratch(cells)
-    field_open(sources, directed, stop_cell, slack, dist, buckets, touched, meta)
-    _field_grow(belief, fits, FAR + 1, dist, buckets, touched, meta)
-    bound = meta[1]
+    field = field_scratch(cells)
+    field_open(sources, directed, stop_cell, slack, field)
+    _field_grow(belief, fits, FAR + 1, field)
+    dist, bound = field.dist, field.meta[1]
     if bound < FAR:
         for i in range(cells):
             if dist[i] > bound:
@@ -722,14 +740,7 @@ def cast_view(
     target: np.ndarray,
     r: int,
     c: int,
-    node_dr: np.ndarray,
-    node_dc: np.ndarray,
-    node_parent: np.ndarray,
-    node_sector: np.ndarray,
-    node_dist2: np.ndarray,
-    node_skip: np.ndarray,
-    node_rank: np.ndarray,
-    node_reach2: np.ndarray,
+    tables: SearchTables,
     view_range2: float,
     out_u: np.ndarray,
     out_count: np.ndarray,
@@ -743,6 +754,7 @@ def cast_view(
     that no beam enters and those wholly out of range.
 
     Args:
+        tables: the laser trie (``node_*``) of :class:`SearchTables`.
         out_u: ``[K]`` int64, written: for each seeing sector the flat unknown cell it reveals
             (the first in the laser's order, ``node_rank``).
         out_count: ``[K]`` int64, written: how many such unknown cells (trie nodes) each sector
@@ -752,6 +764,9 @@ def cast_view(
         the bit mask of the seeing sectors.
     """
     height, width = belief.shape
+    node_dr, node_dc, node_parent = tables.node_dr, tables.node_dc, tables.node_parent
+    node_sector, node_dist2, node_skip = tables.node_sector, tables.node_dist2, tables.node_skip
+    node_rank, node_reach2 = tables.node_rank, tables.node_reach2
     mask = 0
     out_count[:] = 0
     first = np.empty(out_u.shape[0], dtype=np.int64)
@@ -780,63 +795,147 @@ def cast_view(
 
 
 @numba.njit(cache=True, nogil=True)
+def _viewing_gain(
+    belief: np.ndarray,
+    target: np.ndarray,
+    cell: int,
+    heading: int,
+    tables: SearchTables,
+    view_range2: float,
+    scratch: SearchScratch,
+    stamp: int,
+) -> tuple[int, int, int]:
+    """What a robot in flat ``cell`` with heading index ``heading`` sees of the targets
+    (:func:`cast_view`, cast once per cell and search): ``(seeing sectors' bit mask, unknown
+    cells they reveal, the first seeing sector's unknown cell or -1)``."""
+    width = belief.shape[1]
+    if scratch.cast_stamp[cell] != stamp:
+        scratch.cast_stamp[cell] = stamp
+        scratch.cast_mask[cell] = cast_view(
+            belief,
+            target,
+            cell // width,
+            cell % width,
+            tables,
+            view_range2,
+            scratch.cast_u[cell],
+            scratch.cast_count[cell],
+        )
+    seeing = scratch.cast_mask[cell] & tables.view_mask[heading]
+    gain = 0
+    first_u = -1
+    for s in range(tables.substeps.shape[0]):
+        if (seeing >> s) & 1:
+            gain += scratch.cast_count[cell, s]
+            if first_u < 0:
+                first_u = scratch.cast_u[cell, s]
+    return seeing, gain, first_u
+
+
+@numba.njit(cache=True, nogil=True)
+def _expand(
+    belief: np.ndarray,
+    fits: np.ndarray,
+    state: int,
+    g: int,
+    field: GeodesicField,
+    bound: int,
+    tables: SearchTables,
+    config: SearchConfig,
+    scratch: SearchScratch,
+    stamp: int,
+    size: int,
+) -> tuple[int, bool]:
+    """Push the successors of ``state`` (``g`` steps from the start) that this search reaches
+    in fewer steps than before onto the heap ``scratch.heap[:size]``: ``(new size, whether the
+    heap is full)``."""
+    width = belief.shape[1]
+    substeps, margin = tables.substeps, tables.margin
+    num = substeps.shape[0]
+    last = substeps.shape[1] - 1
+    limit = 1 << _KEY_BITS
+    heading = state % num
+    pos_r, pos_c = scratch.pos[state, 0], scratch.pos[state, 1]
+    for action in range(3):  # FORWARD, TURN_LEFT, TURN_RIGHT
+        if action == 0:
+            if not forward_ok(fits, pos_r, pos_c, heading, substeps, margin):
+                continue
+            nr = np.float32(pos_r + substeps[heading, last, 0])
+            nc = np.float32(pos_c + substeps[heading, last, 1])
+            nh = heading
+        else:
+            nr, nc = pos_r, pos_c
+            nh = (heading + 1) % num if action == 1 else (heading - 1) % num
+        cr = np.int64(np.floor(nr)) - margin
+        cc = np.int64(np.floor(nc)) - margin
+        nxt = (cr * width + cc) * num + nh
+        ng = g + 1
+        if ng > 1022 or nxt >= limit:
+            continue
+        if scratch.stamp[nxt] == stamp and scratch.g[nxt] <= ng:
+            continue
+        scratch.stamp[nxt] = stamp
+        scratch.g[nxt] = ng
+        scratch.parent[nxt] = state * 4 + action
+        scratch.pos[nxt, 0] = nr
+        scratch.pos[nxt, 1] = nc
+        d = field_value(belief, fits, cr * width + cc, field)
+        f = ng + heuristic_steps(d, bound, config.offset, config.reach)
+        entry = ((np.int64(f * 1000) << 10) | (1023 - ng)) << _KEY_BITS
+        size = _push(scratch.heap, size, entry | nxt)
+        if size >= scratch.heap.shape[0] - 3:
+            return size, True
+    return size, False
+
+
+@numba.njit(cache=True, nogil=True)
+def _trace_plan(
+    scratch: SearchScratch, goal: int, num_headings: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The actions to state ``goal`` (-1: none) and the pose before each, from the search's
+    parent links (:func:`pose_search`'s first three results)."""
+    length = scratch.g[goal] if goal >= 0 else 0
+    actions = np.empty(length, dtype=np.int8)
+    positions = np.empty((length, 2), dtype=np.float32)
+    headings = np.empty(length, dtype=np.int64)
+    state = goal
+    for i in range(length - 1, -1, -1):
+        link = scratch.parent[state]
+        actions[i] = link % 4
+        state = link // 4
+        positions[i] = scratch.pos[state]
+        headings[i] = state % num_headings
+    return actions, positions, headings
+
+
+@numba.njit(cache=True, nogil=True)
 def pose_search(
     belief: np.ndarray,
     fits: np.ndarray,
     target: np.ndarray,
-    field_dist: np.ndarray,
-    field_buckets: np.ndarray,
-    field_touched: np.ndarray,
-    field_meta: np.ndarray,
+    field: GeodesicField,
     start_r: float,
     start_c: float,
     start_heading: int,
-    substeps: np.ndarray,
-    margin: int,
-    node_dr: np.ndarray,
-    node_dc: np.ndarray,
-    node_parent: np.ndarray,
-    node_sector: np.ndarray,
-    node_dist2: np.ndarray,
-    node_skip: np.ndarray,
-    node_rank: np.ndarray,
-    node_reach2: np.ndarray,
-    view_mask: np.ndarray,
-    view_range2: float,
+    tables: SearchTables,
+    config: SearchConfig,
     min_gain: int,
-    offset: float,
-    reach: float,
-    max_expansions: int,
-    scratch_g: np.ndarray,
-    scratch_stamp: np.ndarray,
-    scratch_parent: np.ndarray,
-    scratch_pos: np.ndarray,
-    cast_stamp: np.ndarray,
-    cast_mask: np.ndarray,
-    cast_u: np.ndarray,
-    cast_count: np.ndarray,
-    heap: np.ndarray,
+    scratch: SearchScratch,
     stamp: int,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """A* over (cell, heading) from a pose to the nearest viewing pose of a target cell.
 
     Args:
         belief, fits: ``[H, W]`` (:func:`update_layers`); target: ``[H, W]`` bool target cells.
-        field_*: the undirected geodesic field of the targets (:func:`field_open`, stopped at
+        field: the undirected geodesic field of the targets (:func:`field_open`, stopped at
             the start cell, its bound settled by :func:`field_bound`), grown as the search
             reads it.
-        start_r, start_c: padded float32 position (pose + ``margin``); start_heading: index.
-        view_range2: squared reach of a viewing pose's beams, cells^2 (:func:`cast_view`).
+        start_r, start_c: padded float32 position (pose + ``tables.margin``); start_heading:
+            index.
+        config: the search's bounds (:class:`SearchConfig`).
         min_gain: a viewing pose must reveal at least this many unknown cells (trie nodes)
             behind target cells.
-        offset, reach: of :func:`heuristic_steps`.
-        max_expansions: give up after this many expanded states.
-        scratch_*: ``[H * W * K]`` per-state scratch (g, stamp, parent state * 4 + action,
-            ``[H * W * K, 2]`` float32 position), valid where ``scratch_stamp == stamp``;
-        cast_*: per-cell scratch of :func:`cast_view` (``cast_u``, ``cast_count`` are
-            ``[H * W, K]``), valid where
-            ``cast_stamp == stamp``. ``stamp`` must differ from every earlier call's.
-        heap: ``[3 max_expansions + 8]`` int64 scratch.
+        scratch: :func:`search_scratch`; ``stamp`` must differ from every earlier call's.
 
     Returns:
         ``[L]`` int8 actions (``FORWARD``, ``TURN_LEFT``, ``TURN_RIGHT``) of an optimal path (in
@@ -845,113 +944,44 @@ def pose_search(
         cell that the laser reveals at its end; ``L = 0`` and -1 when no viewing pose is
         reachable.
     """
-    height, width = belief.shape
-    num = substeps.shape[0]
-    last = substeps.shape[1] - 1
+    width = belief.shape[1]
+    num = tables.substeps.shape[0]
     limit = 1 << _KEY_BITS
-    bound = field_meta[1]
-    sr = np.int64(np.floor(np.float32(start_r))) - margin
-    sc = np.int64(np.floor(np.float32(start_c))) - margin
+    bound = field.meta[1]
+    sr = np.int64(np.floor(np.float32(start_r))) - tables.margin
+    sc = np.int64(np.floor(np.float32(start_c))) - tables.margin
     start = (sr * width + sc) * num + start_heading
-    scratch_stamp[start] = stamp
-    scratch_g[start] = 0
-    scratch_parent[start] = -1
-    scratch_pos[start, 0] = np.float32(start_r)
-    scratch_pos[start, 1] = np.float32(start_c)
-    d0 = field_value(
-        belief, fits, sr * width + sc, field_dist, field_buckets, field_touched, field_meta
-    )
-    h0 = heuristic_steps(d0, bound, offset, reach)
-    size = _push(heap, 0, ((np.int64(h0 * 1000) << 10 | 1023) << _KEY_BITS) | start)
-    cast_reach = (offset + 1.0) * SIDE
+    scratch.stamp[start] = stamp
+    scratch.g[start] = 0
+    scratch.parent[start] = -1
+    scratch.pos[start, 0] = np.float32(start_r)
+    scratch.pos[start, 1] = np.float32(start_c)
+    d0 = field_value(belief, fits, sr * width + sc, field)
+    h0 = heuristic_steps(d0, bound, config.offset, config.reach)
+    size = _push(scratch.heap, 0, ((np.int64(h0 * 1000) << 10 | 1023) << _KEY_BITS) | start)
+    cast_reach = (config.offset + 1.0) * SIDE
     expansions = 0
     goal = -1
     goal_u = -1
-    while size > 0 and expansions < max_expansions:
-        item, size = _pop(heap, size)
+    while size > 0 and expansions < config.max_expansions:
+        item, size = _pop(scratch.heap, size)
         state = item & (limit - 1)
         g = 1023 - ((item >> _KEY_BITS) & 1023)
-        if g != scratch_g[state]:
+        if g != scratch.g[state]:
             continue
         expansions += 1
         cell = state // num
-        heading = state % num
-        if (
-            field_value(belief, fits, cell, field_dist, field_buckets, field_touched, field_meta)
-            <= cast_reach
-        ):
-            if cast_stamp[cell] != stamp:
-                cast_stamp[cell] = stamp
-                cast_mask[cell] = cast_view(
-                    belief,
-                    target,
-                    cell // width,
-                    cell % width,
-                    node_dr,
-                    node_dc,
-                    node_parent,
-                    node_sector,
-                    node_dist2,
-                    node_skip,
-                    node_rank,
-                    node_reach2,
-                    view_range2,
-                    cast_u[cell],
-                    cast_count[cell],
-                )
-            seeing = cast_mask[cell] & view_mask[heading]
-            gain = 0
-            for s in range(num):
-                if (seeing >> s) & 1:
-                    gain += cast_count[cell, s]
-                    if goal_u < 0:
-                        goal_u = cast_u[cell, s]
-            if seeing and gain >= min_gain:
-                goal = state
-                break
-            goal_u = -1
-        pos_r, pos_c = scratch_pos[state, 0], scratch_pos[state, 1]
-        for action in range(3):  # FORWARD, TURN_LEFT, TURN_RIGHT
-            if action == 0:
-                if not forward_ok(fits, pos_r, pos_c, heading, substeps, margin):
-                    continue
-                nr = np.float32(pos_r + substeps[heading, last, 0])
-                nc = np.float32(pos_c + substeps[heading, last, 1])
-                nh = heading
-            else:
-                nr, nc = pos_r, pos_c
-                nh = (heading + 1) % num if action == 1 else (heading - 1) % num
-            cr = np.int64(np.floor(nr)) - margin
-            cc = np.int64(np.floor(nc)) - margin
-            nxt = (cr * width + cc) * num + nh
-            ng = g + 1
-            if ng > 1022 or nxt >= limit:
-                continue
-            if scratch_stamp[nxt] == stamp and scratch_g[nxt] <= ng:
-                continue
-            scratch_stamp[nxt] = stamp
-            scratch_g[nxt] = ng
-            scratch_parent[nxt] = state * 4 + action
-            scratch_pos[nxt, 0] = nr
-            scratch_pos[nxt, 1] = nc
-            d = field_value(
-                belief, fits, cr * width + cc, field_dist, field_buckets, field_touched, field_meta
+        if field_value(belief, fits, cell, field) <= cast_reach:
+            seeing, gain, u = _viewing_gain(
+                belief, target, cell, state % num, tables, config.view_range2, scratch, stamp
             )
-            f = ng + heuristic_steps(d, bound, offset, reach)
-            entry = ((np.int64(f * 1000) << 10) | (1023 - ng)) << _KEY_BITS
-            size = _push(heap, size, entry | nxt)
-            if size >= heap.shape[0] - 3:
-                expansions = max_expansions
+            if seeing and gain >= min_gain:
+                goal, goal_u = state, u
                 break
-    length = scratch_g[goal] if goal >= 0 else 0
-    actions = np.empty(length, dtype=np.int8)
-    positions = np.empty((length, 2), dtype=np.float32)
-    headings = np.empty(length, dtype=np.int64)
-    state = goal
-    for i in range(length - 1, -1, -1):
-        link = scratch_parent[state]
-        actions[i] = link % 4
-        state = link // 4
-        positions[i] = scratch_pos[state]
-        headings[i] = state % num
+        size, full = _expand(
+            belief, fits, state, g, field, bound, tables, config, scratch, stamp, size
+        )
+        if full:
+            break
+    actions, positions, headings = _trace_plan(scratch, goal, num)
     return actions, positions, headings, goal_u

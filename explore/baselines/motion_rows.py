@@ -1,0 +1,605 @@
+"""One step of the planners over real moves for every row, compiled with numba.
+
+:func:`step_rows` runs, one row after another and without the GIL, the step of
+:mod:`explore.baselines.motion_planners` (its module docstring numbers the stages): bring the
+row's map layers up to date, follow the plan while it holds (commit), else re-plan with the
+search of :mod:`explore.baselines.motion_search`. Its arrays come in named tuples: the rows'
+state (:class:`RowState`), their memo of the last search (:class:`RowMemo`), the calling
+thread's scratch (:class:`ThreadScratch`) and the planner's constants (:class:`PlannerConfig`).
+"""
+
+import math
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from explore.baselines.motion_search import (
+    FAR,
+    FIELD_META,
+    SIDE,
+    GeodesicField,
+    SearchConfig,
+    SearchScratch,
+    SearchTables,
+    field_bound,
+    field_open,
+    field_restore,
+    field_save,
+    field_scratch,
+    forward_ok,
+    frontier_box,
+    geodesic,
+    label_clusters,
+    pose_search,
+    refresh_layers,
+    search_scratch,
+    update_layers,
+)
+from explore.contract import FORWARD, FREE, TURN_LEFT, UNKNOWN
+
+NEAREST = 0
+"""Objective: the nearest viewing pose over every cluster (Yamauchi)."""
+INFO_GAIN = 1
+"""Objective: the cluster maximising ``I(x) - lambda_ L(x)`` (the reference paper's eq. 1)."""
+EXPLORE_LITE = 2
+"""Objective: the cluster minimising ``potential_scale L(x) - gain_scale size(x)``."""
+
+MAX_PLAN = 1024
+"""Longest plan a row keeps, actions."""
+_MEMO_SOURCES = 4096  # target cells a row's memo holds at most
+_MEMO_CELLS = 16384  # geodesic field cells a row's memo holds at most
+_MEMO_CASTS = 64  # laser casts (cast_view) a row's memo holds at most
+
+# what _targets found
+_FOUND = 0  # target cells, their field opened
+_FORGIVEN = 1  # no cluster, the blacklist forgiven: look again
+_NONE_LEFT = 2  # no cluster at all
+_UNREACHABLE = 3  # the objective's choice cannot be reached (its cells blacklisted)
+
+
+class PlannerConfig(NamedTuple):
+    """A planner's constants, from its settings and the simulator parameters.
+
+    Attributes:
+        objective: :data:`NEAREST`, :data:`INFO_GAIN` or :data:`EXPLORE_LITE`.
+        cell_m: cell size, m.
+        range_cells: laser range, cells.
+        lambda_, potential_scale, gain_scale: the objective's weights.
+        search: the bounds of each :func:`~explore.baselines.motion_search.pose_search`.
+        margin: the env's occupied margin, cells (padded position = pose + margin).
+        window: half side of the box around the robot whose layers a step may change, cells.
+        min_cells: smallest frontier cluster, cells.
+        max_tries: searches per row and step.
+        timeout: progress timeout, steps past the plan's length.
+        forgive_cells: known cells the map must have grown by before a forgiveness.
+        min_gain: unknown cells a viewing pose should reveal.
+    """
+
+    objective: int
+    cell_m: float
+    range_cells: float
+    lambda_: float
+    potential_scale: float
+    gain_scale: float
+    search: SearchConfig
+    margin: int
+    window: int
+    min_cells: int
+    max_tries: int
+    timeout: int
+    forgive_cells: int
+    min_gain: int
+
+
+class RowState(NamedTuple):
+    """The state of each of ``B`` rows on ``H x W`` maps, read and written by :func:`step_rows`.
+
+    Attributes:
+        reset: ``[B]`` bool rows to start afresh at the next step (cleared by the caller).
+        seen: ``[B, H, W]`` uint8 the belief the layers were computed from.
+        fits: ``[B, H, W]`` bool where the robot disc fits on known free cells.
+        frontier: ``[B, H, W]`` bool frontier cells.
+        box: ``[B, 4]`` int64 bounds of each row's frontier cells (rows, then cols, half-open).
+        blacklist: ``[B, H, W]`` bool cells given up.
+        plan: ``[B, MAX_PLAN]`` int8 planned actions.
+        plan_position: ``[B, MAX_PLAN, 2]`` float32 padded position before each action.
+        plan_heading: ``[B, MAX_PLAN]`` int64 heading index before each action.
+        plan_len: ``[B]`` int64 actions in the plan (0: none).
+        plan_pos: ``[B]`` int64 the next action's place in the plan.
+        target_u: ``[B]`` int64 the flat unknown cell the plan is to reveal (-1: none).
+        timer: ``[B]`` int64 steps since the plan was made.
+        no_goal: ``[B]`` bool the row has no frontier left it can reach and see.
+        known_at_forgive: ``[B]`` int64 known cells at the last forgiveness.
+    """
+
+    reset: np.ndarray
+    seen: np.ndarray
+    fits: np.ndarray
+    frontier: np.ndarray
+    box: np.ndarray
+    blacklist: np.ndarray
+    plan: np.ndarray
+    plan_position: np.ndarray
+    plan_heading: np.ndarray
+    plan_len: np.ndarray
+    plan_pos: np.ndarray
+    target_u: np.ndarray
+    timer: np.ndarray
+    no_goal: np.ndarray
+    known_at_forgive: np.ndarray
+
+
+def row_state(num: int, height: int, width: int) -> RowState:
+    """A :class:`RowState` of ``num`` rows that all start afresh at the next step."""
+    return RowState(
+        reset=np.ones(num, dtype=bool),
+        seen=np.zeros((num, height, width), dtype=np.uint8),
+        fits=np.zeros((num, height, width), dtype=bool),
+        frontier=np.zeros((num, height, width), dtype=bool),
+        box=np.zeros((num, 4), dtype=np.int64),
+        blacklist=np.zeros((num, height, width), dtype=bool),
+        plan=np.zeros((num, MAX_PLAN), dtype=np.int8),
+        plan_position=np.zeros((num, MAX_PLAN, 2), dtype=np.float32),
+        plan_heading=np.zeros((num, MAX_PLAN), dtype=np.int64),
+        plan_len=np.zeros(num, dtype=np.int64),
+        plan_pos=np.zeros(num, dtype=np.int64),
+        target_u=np.full(num, -1, dtype=np.int64),
+        timer=np.zeros(num, dtype=np.int64),
+        no_goal=np.zeros(num, dtype=bool),
+        known_at_forgive=np.full(num, -1, dtype=np.int64),
+    )
+
+
+class RowMemo(NamedTuple):
+    """Each row's memo of its last search (``NEAREST`` only): where ``valid``, neither the
+    layers nor the blacklist changed since, so its target cells are still those, and so are
+    the geodesic field of them that the search grew and the laser casts it made; the next
+    search starts from them instead of labelling clusters, growing the field and casting again.
+
+    Attributes:
+        valid: ``[B]`` bool.
+        sources: ``[B, S]`` int64 target cells, ``count`` ``[B]`` int64 of them.
+        cells, dist, meta: the saved field (:func:`~explore.baselines.motion_search.field_save`):
+            ``[B, C]`` int32 reached cells and distances, ``[B, FIELD_META]`` int64.
+        casts: ``[B]`` int64 laser casts saved: cell ``[B, M]``, mask ``[B, M]``, unknown cells
+            and counts ``[B, M, K]`` (all int64).
+    """
+
+    valid: np.ndarray
+    sources: np.ndarray
+    count: np.ndarray
+    cells: np.ndarray
+    dist: np.ndarray
+    meta: np.ndarray
+    casts: np.ndarray
+    cast_cell: np.ndarray
+    cast_mask: np.ndarray
+    cast_u: np.ndarray
+    cast_count: np.ndarray
+
+
+def row_memo(num: int, num_headings: int) -> RowMemo:
+    """An empty (invalid) :class:`RowMemo` of ``num`` rows."""
+    return RowMemo(
+        valid=np.zeros(num, dtype=bool),
+        sources=np.zeros((num, _MEMO_SOURCES), dtype=np.int64),
+        count=np.zeros(num, dtype=np.int64),
+        cells=np.zeros((num, _MEMO_CELLS), dtype=np.int32),
+        dist=np.zeros((num, _MEMO_CELLS), dtype=np.int32),
+        meta=np.zeros((num, FIELD_META), dtype=np.int64),
+        casts=np.zeros(num, dtype=np.int64),
+        cast_cell=np.zeros((num, _MEMO_CASTS), dtype=np.int64),
+        cast_mask=np.zeros((num, _MEMO_CASTS), dtype=np.int64),
+        cast_u=np.zeros((num, _MEMO_CASTS, num_headings), dtype=np.int64),
+        cast_count=np.zeros((num, _MEMO_CASTS, num_headings), dtype=np.int64),
+    )
+
+
+class ThreadScratch(NamedTuple):
+    """One stepping thread's scratch, shared by the rows it steps.
+
+    Attributes:
+        search: the A*'s (:func:`~explore.baselines.motion_search.search_scratch`).
+        field: the geodesic field of the targets.
+        label_seen: ``[H * W]`` int32, label_buffer ``[H * W]`` int64: of
+            :func:`~explore.baselines.motion_search.label_clusters`.
+        target: ``[H, W]`` bool target cells of the search, all False between searches.
+    """
+
+    search: SearchScratch
+    field: GeodesicField
+    label_seen: np.ndarray
+    label_buffer: np.ndarray
+    target: np.ndarray
+
+
+def thread_scratch(
+    height: int, width: int, num_headings: int, max_expansions: int
+) -> ThreadScratch:
+    """An empty :class:`ThreadScratch` for ``height x width`` maps."""
+    cells = height * width
+    return ThreadScratch(
+        search=search_scratch(cells, num_headings, max_expansions),
+        field=field_scratch(cells),
+        label_seen=np.zeros(cells, dtype=np.int32),
+        label_buffer=np.empty(cells, dtype=np.int64),
+        target=np.zeros((height, width), dtype=bool),
+    )
+
+
+# ---------------------------------------------------------------------- kernels
+
+
+@numba.njit(cache=True, nogil=True)
+def _choose(
+    belief: np.ndarray,
+    cells: np.ndarray,
+    starts: np.ndarray,
+    robot_dist: np.ndarray,
+    config: PlannerConfig,
+) -> int:
+    """The cluster the objective prefers among those reachable (``robot_dist`` ``[H * W]``
+    int32, :func:`geodesic` from the robot); -1: none."""
+    height, width = belief.shape
+    cell_m, range_cells = config.cell_m, config.range_cells
+    reach = int(math.floor(range_cells))
+    best, best_score = -1, -np.inf
+    for k in range(starts.shape[0] - 1):
+        near, near_d = -1, FAR
+        for i in range(starts[k], starts[k + 1]):
+            if robot_dist[cells[i]] < near_d:
+                near, near_d = cells[i], robot_dist[cells[i]]
+        if near < 0:
+            continue
+        length_m = near_d / SIDE * cell_m
+        if config.objective == INFO_GAIN:
+            r0, c0 = near // width, near % width
+            unknown = 0
+            for r in range(max(r0 - reach, 0), min(r0 + reach + 1, height)):
+                for c in range(max(c0 - reach, 0), min(c0 + reach + 1, width)):
+                    if (r - r0) ** 2 + (c - c0) ** 2 <= range_cells**2 and belief[r, c] == UNKNOWN:
+                        unknown += 1
+            # the reference paper's eq. 1
+            score = unknown * cell_m * cell_m - config.lambda_ * length_m
+        elif config.objective == EXPLORE_LITE:
+            size_m = (starts[k + 1] - starts[k]) * cell_m
+            score = -(config.potential_scale * length_m - config.gain_scale * size_m)
+        else:
+            score = -length_m
+        if score > best_score:
+            best, best_score = k, score
+    return best
+
+
+@numba.njit(cache=True, nogil=True)
+def _blacklist_around(blacklist: np.ndarray, belief: np.ndarray, cell: int) -> None:
+    """Blacklist the free cells within 2 cells of flat ``cell``: the frontier cells next to an
+    unknown cell a plan did not reveal."""
+    height, width = belief.shape
+    r0, c0 = cell // width, cell % width
+    for r in range(max(r0 - 2, 0), min(r0 + 3, height)):
+        for c in range(max(c0 - 2, 0), min(c0 + 3, width)):
+            if belief[r, c] == FREE:
+                blacklist[r, c] = True
+
+
+@numba.njit(cache=True, nogil=True)
+def _update_row(
+    b: int,
+    belief: np.ndarray,
+    cr: int,
+    cc: int,
+    state: RowState,
+    memo: RowMemo,
+    half_width: np.ndarray,
+    window: int,
+) -> None:
+    """Stage 1 for row ``b`` (robot in map cell ``(cr, cc)``, ``belief [H, W]``): start it
+    afresh, or bring its layers up to date within ``window`` cells of the robot and widen its
+    frontier box to them."""
+    height, width = belief.shape
+    if state.reset[b]:
+        update_layers(belief, state.fits[b], state.frontier[b], half_width, 0, height, 0, width)
+        state.seen[b] = belief
+        memo.valid[b] = False
+        frontier_box(state.frontier[b], state.box[b])
+        state.blacklist[b] = False
+        state.plan_len[b] = 0
+        state.target_u[b] = -1
+        state.no_goal[b] = False
+        state.known_at_forgive[b] = 0
+        return
+    r0, r1, c0, c1 = cr - window, cr + window + 1, cc - window, cc + window + 1
+    if refresh_layers(
+        belief, state.seen[b], state.fits[b], state.frontier[b], half_width, r0, r1, c0, c1
+    ):
+        memo.valid[b] = False
+    box = state.box[b]
+    box[0], box[1] = min(box[0], r0), max(box[1], r1)
+    box[2], box[3] = min(box[2], c0), max(box[3], c1)
+
+
+@numba.njit(cache=True, nogil=True)
+def _commit(
+    b: int,
+    belief: np.ndarray,
+    pos: np.ndarray,
+    heading: int,
+    state: RowState,
+    memo: RowMemo,
+    tables: SearchTables,
+    config: PlannerConfig,
+) -> int:
+    """Stage 2 for row ``b`` at padded position ``pos`` ``[2]`` float32 and ``heading``: the
+    plan's action if the plan still holds (then its step is taken), else -1 (re-plan); a target
+    still unknown once its plan is used up or timed out is blacklisted."""
+    # the plan step whose pose the robot is in: the next one, or the last one again when asked
+    # twice about one state (a planner hint after a partial reset)
+    step = -1
+    plan_pos, plan_len = state.plan_pos[b], state.plan_len[b]
+    for i in (plan_pos, plan_pos - 1):
+        if 0 <= i < plan_len and state.plan_heading[b, i] == heading:
+            if state.plan_position[b, i, 0] == pos[0] and state.plan_position[b, i, 1] == pos[1]:
+                step = i
+                break
+    target_u = state.target_u[b]
+    if target_u < 0 or belief.reshape(-1)[target_u] != UNKNOWN:
+        return -1  # revealed: a new plan
+    arrived = step < 0 and plan_pos == plan_len > 0
+    if arrived or state.timer[b] > plan_len + config.timeout:  # blacklist: progress timeout
+        _blacklist_around(state.blacklist[b], belief, target_u)
+        memo.valid[b] = False
+        return -1
+    if step < 0:
+        return -1
+    act = state.plan[b, step]
+    if act == FORWARD and not forward_ok(
+        state.fits[b], pos[0], pos[1], heading, tables.substeps, config.margin
+    ):
+        return -1
+    state.timer[b] += step == plan_pos
+    state.plan_pos[b] = step + 1
+    return act
+
+
+@numba.njit(cache=True, nogil=True)
+def _targets(
+    b: int,
+    belief: np.ndarray,
+    robot: np.ndarray,
+    state: RowState,
+    memo: RowMemo,
+    config: PlannerConfig,
+    scratch: ThreadScratch,
+    stamp: int,
+) -> tuple[int, np.ndarray, int]:
+    """Stage 3's choice for row ``b``: the target cells of the next search, with their
+    geodesic field opened in ``scratch.field`` (from the memo when it is valid). Returns
+    ``(what was found: _FOUND, _FORGIVEN, _NONE_LEFT or _UNREACHABLE; [S] int64 sorted target
+    cells; the next stamp)``."""
+    nothing = np.empty(0, dtype=np.int64)
+    if config.objective == NEAREST and memo.valid[b]:
+        sources = memo.sources[b, : memo.count[b]].copy()
+        field_restore(robot[0], memo.cells[b], memo.dist[b], memo.meta[b], scratch.field)
+        return _FOUND, sources, stamp
+    stamp += 1
+    blacklist = state.blacklist[b]
+    cells, starts = label_clusters(
+        state.frontier[b],
+        blacklist,
+        config.min_cells,
+        state.box[b],
+        scratch.label_seen,
+        stamp,
+        scratch.label_buffer,
+    )
+    if starts.shape[0] == 1:  # no cluster
+        known = 0
+        for value in belief.reshape(-1):
+            known += value != UNKNOWN
+        if blacklist.any() and known >= state.known_at_forgive[b] + config.forgive_cells:
+            blacklist[:] = False  # 4. forgive once per map
+            state.known_at_forgive[b] = known
+            memo.valid[b] = False
+            return _FORGIVEN, nothing, stamp
+        return _NONE_LEFT, nothing, stamp
+    if config.objective == NEAREST:
+        sources = np.sort(cells)
+    else:
+        robot_dist = geodesic(belief, state.fits[b], robot, True, -1, 0)
+        chosen = _choose(belief, cells, starts, robot_dist, config)
+        if chosen < 0:  # none reachable at all
+            for i in range(cells.shape[0]):
+                blacklist.reshape(-1)[cells[i]] = True
+            return _UNREACHABLE, nothing, stamp
+        sources = np.sort(cells[starts[chosen] : starts[chosen + 1]])
+    search = config.search
+    slack = int((search.offset + 2 * search.reach) * SIDE)
+    field_open(sources, False, robot[0], slack, scratch.field)
+    return _FOUND, sources, stamp
+
+
+@numba.njit(cache=True, nogil=True)
+def _search(
+    b: int,
+    belief: np.ndarray,
+    pos: np.ndarray,
+    heading: int,
+    sources: np.ndarray,
+    use_memo: bool,
+    state: RowState,
+    memo: RowMemo,
+    tables: SearchTables,
+    config: PlannerConfig,
+    scratch: ThreadScratch,
+    stamp: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
+    """The search of stage 3 for row ``b`` to a viewing pose of ``sources`` (their field open
+    in ``scratch.field``): one revealing ``min_gain`` cells, else any (the casts of the memo
+    reused when ``use_memo``). Returns :func:`pose_search`'s results and the next stamp."""
+    target = scratch.target.reshape(-1)
+    for i in range(sources.shape[0]):
+        target[sources[i]] = True
+    field_bound(belief, state.fits[b], scratch.field)
+    search = scratch.search
+    gain = config.min_gain
+    while True:  # a pose revealing min_gain cells, else any viewing pose
+        stamp += 1
+        for k in range(memo.casts[b] if use_memo else 0):
+            cell = memo.cast_cell[b, k]
+            search.cast_stamp[cell] = stamp
+            search.cast_mask[cell] = memo.cast_mask[b, k]
+            search.cast_u[cell] = memo.cast_u[b, k]
+            search.cast_count[cell] = memo.cast_count[b, k]
+        actions, positions, headings, u = pose_search(
+            belief,
+            state.fits[b],
+            scratch.target,
+            scratch.field,
+            pos[0],
+            pos[1],
+            heading,
+            tables,
+            config.search,
+            gain,
+            search,
+            stamp,
+        )
+        if actions.shape[0] > 0 or gain <= 1:
+            break
+        gain = 1
+    for i in range(sources.shape[0]):
+        target[sources[i]] = False
+    return actions, positions, headings, u, stamp
+
+
+@numba.njit(cache=True, nogil=True)
+def _remember(
+    b: int, sources: np.ndarray, memo: RowMemo, scratch: ThreadScratch, stamp: int
+) -> None:
+    """Save row ``b``'s search (``NEAREST``): its target cells, its field and the casts of the
+    search ``stamp``, when they fit the memo."""
+    if sources.shape[0] > memo.sources.shape[1]:
+        return
+    memo.sources[b, : sources.shape[0]] = sources
+    memo.count[b] = sources.shape[0]
+    field = scratch.field
+    memo.valid[b] = field_save(field, memo.cells[b], memo.dist[b], memo.meta[b])
+    search = scratch.search
+    casts = 0
+    for i in range(field.meta[2]):  # the search casts only on cells the field reached
+        cell = field.touched[i]
+        if search.cast_stamp[cell] == stamp and casts < memo.cast_cell.shape[1]:
+            memo.cast_cell[b, casts] = cell
+            memo.cast_mask[b, casts] = search.cast_mask[cell]
+            memo.cast_u[b, casts] = search.cast_u[cell]
+            memo.cast_count[b, casts] = search.cast_count[cell]
+            casts += 1
+    memo.casts[b] = casts
+
+
+@numba.njit(cache=True, nogil=True)
+def _replan(
+    b: int,
+    belief: np.ndarray,
+    pos: np.ndarray,
+    heading: int,
+    robot: np.ndarray,
+    state: RowState,
+    memo: RowMemo,
+    tables: SearchTables,
+    config: PlannerConfig,
+    scratch: ThreadScratch,
+    stamp: int,
+) -> tuple[int, int]:
+    """Stages 3 and 4 for row ``b`` (robot in flat map cell ``robot [1]``): up to
+    ``max_tries`` choices and searches; the first search that finds a viewing pose becomes the
+    plan. Returns ``(the action, the next stamp)``: the plan's first, or ``TURN_LEFT``."""
+    state.plan_len[b] = 0
+    state.plan_pos[b] = 0
+    state.target_u[b] = -1
+    state.timer[b] = 0
+    act = TURN_LEFT
+    tries = 0
+    while tries < config.max_tries:
+        use_memo = config.objective == NEAREST and memo.valid[b]
+        found, sources, stamp = _targets(b, belief, robot, state, memo, config, scratch, stamp)
+        if found == _FORGIVEN:
+            continue
+        if found == _NONE_LEFT:
+            break
+        tries += 1
+        if found == _UNREACHABLE:
+            continue
+        actions, positions, headings, u, stamp = _search(
+            b, belief, pos, heading, sources, use_memo, state, memo, tables, config, scratch, stamp
+        )
+        if config.objective == NEAREST:
+            _remember(b, sources, memo, scratch, stamp)
+        count = actions.shape[0]
+        if count == 0 or count > state.plan.shape[1]:
+            for i in range(sources.shape[0]):
+                state.blacklist[b].reshape(-1)[sources[i]] = True
+            memo.valid[b] = False
+            continue
+        state.plan[b, :count] = actions
+        state.plan_position[b, :count] = positions
+        state.plan_heading[b, :count] = headings
+        state.plan_len[b] = count
+        state.plan_pos[b] = 1
+        state.timer[b] = 1
+        state.target_u[b] = u
+        act = actions[0]
+        break
+    state.no_goal[b] = state.plan_len[b] == 0
+    return act, stamp
+
+
+@numba.njit(cache=True, nogil=True)
+def step_rows(
+    belief: np.ndarray,
+    pos: np.ndarray,
+    heading: np.ndarray,
+    collided: np.ndarray,
+    state: RowState,
+    memo: RowMemo,
+    tables: SearchTables,
+    config: PlannerConfig,
+    scratch: ThreadScratch,
+    stamp: int,
+    action: np.ndarray,
+) -> int:
+    """One policy step for every row (:mod:`explore.baselines.motion_planners`); writes
+    ``action [B]`` int64 and the rows' ``state`` and ``memo`` in place, returns the next search
+    stamp.
+
+    Args:
+        belief: ``[B, H, W]`` uint8 the rows' beliefs.
+        pos: ``[B, 2]`` float32 padded positions (pose + margin, as the env holds them).
+        heading: ``[B]`` int64 heading indices.
+        collided: ``[B]`` bool the last forward move collided (the plan is dropped).
+        scratch: the calling thread's; ``stamp``: its next search stamp.
+
+    A plan is followed only while the robot is in the pose the plan expects (padded float32
+    position and heading, bit for bit): a robot that does something else (a policy that only
+    reads the planner's hint) gets a new plan.
+    """
+    width = belief.shape[2]
+    margin = config.margin
+    for b in range(belief.shape[0]):
+        row_belief = belief[b]
+        cr = np.int64(np.floor(pos[b, 0])) - margin
+        cc = np.int64(np.floor(pos[b, 1])) - margin
+        _update_row(b, row_belief, cr, cc, state, memo, tables.disc_half_width, config.window)
+        if collided[b]:
+            state.plan_len[b] = 0
+        act = _commit(b, row_belief, pos[b], heading[b], state, memo, tables, config)
+        if act >= 0:
+            action[b] = act
+            continue
+        robot = np.array([cr * width + cc], dtype=np.int64)
+        action[b], stamp = _replan(
+            b, row_belief, pos[b], heading[b], robot, state, memo, tables, config, scratch, stamp
+        )
+    return stamp
