@@ -31,7 +31,9 @@ from explore.contract import (
     UNKNOWN,
 )
 from explore.maps import MapSet
+from explore.sim import fused_step as fused
 from explore.sim.belief import scan
+from explore.sim.belief_views import BeliefViews
 from explore.sim.egocentric import crop_offsets, egocentric_crop
 from explore.sim.geometry import disc_offsets
 from explore.sim.grid import cell_of, flat_offsets, locate_windows
@@ -41,12 +43,6 @@ from explore.sim.params import SimParams
 from explore.sim.raycast import laser_tables, visible_cells
 from explore.sim.render import render_frame
 from explore.sim.spawn import draw_starts
-
-try:  # the fused CPU kernel is optional: without numba every env runs the torch kernels
-    from explore.sim import fused_step as fused
-    from explore.sim.belief_views import BeliefViews
-except ImportError:
-    fused = None
 
 
 class GridExplorerEnv(EnvBase):
@@ -62,7 +58,7 @@ class GridExplorerEnv(EnvBase):
         kernel: ``"torch"`` steps with the batched torch kernels of :mod:`explore.sim` (any
             device; the reference), ``"numba"`` with the fused CPU kernel of
             :mod:`explore.sim.fused_step` (bit-identical outputs, several times faster on CPU),
-            ``"auto"`` (default) the fused kernel on CPU when numba imports, else torch.
+            ``"auto"`` (default) the fused kernel on CPU, torch on other devices.
 
     Observations (see :mod:`explore.contract`): ``belief [B, H, W]`` uint8 over the map canvas,
     ``pose [B, 3]``, ``local_map [B, 1, C, C]``, ``coverage [B, 1]``, ``collided [B, 1]``,
@@ -414,22 +410,21 @@ class GridExplorerEnv(EnvBase):
                 self.margin,
             )
             self._start_episodes(torch.from_numpy(rows), map_index, start_seed)
-        state = (
-            self._world.numpy(),
-            self._belief.numpy(),
-            observed,
-            self._position.numpy(),
-            self._heading.numpy(),
-            self._known_free.numpy(),
-            self._component_free.numpy(),
-            self._box,
-            self._all_rows if action is None else action,  # read only when stepping
+        state = fused.FusedState(
+            world=self._world.numpy(),
+            belief=self._belief.numpy(),
+            observed=observed,
+            position=self._position.numpy(),
+            heading=self._heading.numpy(),
+            known_free=self._known_free.numpy(),
+            component_free=self._component_free.numpy(),
+            box=self._box,
         )
+        actions = self._all_rows if action is None else action  # read only when stepping
+        moving = action is not None
         over_rows(
             rows.shape[0],
-            lambda part: fused.fused_step(
-                *state, rows[part], action is not None, self._tables, out
-            ),
+            lambda part: fused.fused_step(state, actions, rows[part], moving, self._tables, out),
         )
         self._views.commit(cleared_rows, cleared, out.new_cells, out.new_count, rows)
         self._last = out

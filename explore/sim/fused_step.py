@@ -190,16 +190,125 @@ def _disc_hits(grid: np.ndarray, row, col, width: int, disc: np.ndarray) -> bool
     return False
 
 
+class FusedState(NamedTuple):
+    """The env state :func:`fused_step` reads and updates, one entry per robot ``B``.
+
+    Attributes:
+        world: ``[B, Hp, Wp]`` uint8 padded worlds (FREE / OCCUPIED).
+        belief: ``[B, Hp, Wp]`` uint8 padded beliefs; revealed cells take their world value.
+        observed: ``[B, H, W]`` uint8 copy of the beliefs over the canvas; revealed canvas cells
+            are written here too.
+        position: ``[B, 2]`` float32 ``(row, col)`` in padded cells.
+        heading: ``[B]`` int64 heading indices.
+        known_free: ``[B]`` int64 known free cells.
+        component_free: ``[B]`` int64 free cells of each start's component (read only).
+        box: ``[B, 4]`` int64 ``(row_min, row_max, col_min, col_max)`` (inclusive, padded cells)
+            enclosing every cell each belief may know; widened to each scan's reach.
+    """
+
+    world: np.ndarray
+    belief: np.ndarray
+    observed: np.ndarray
+    position: np.ndarray
+    heading: np.ndarray
+    known_free: np.ndarray
+    component_free: np.ndarray
+    box: np.ndarray
+
+
+@numba.njit(cache=True, nogil=True)
+def _move(grid: np.ndarray, row, col, h: int, act: int, tables: FusedTables, grid_width: int):
+    """One robot's action from float32 ``(row, col)`` and heading index ``h`` on its flattened
+    world ``grid``: ``(row, col, h, collided)`` after it (a forward move stops at the last free
+    sub-step)."""
+    step, fractions = tables.step, tables.fractions
+    num_headings, num_sub = step.shape[0], fractions.shape[0]
+    collided = False
+    if act == FORWARD:
+        step_row, step_col = step[h, 0], step[h, 1]
+        free_steps = 0
+        while free_steps < num_sub:
+            frac = fractions[free_steps]
+            if _disc_hits(
+                grid, row + frac * step_row, col + frac * step_col, grid_width, tables.disc
+            ):
+                break
+            free_steps += 1
+        moved = np.float32(free_steps) / np.float32(num_sub)
+        row = row + moved * step_row
+        col = col + moved * step_col
+        collided = free_steps < num_sub
+    elif act == TURN_LEFT:
+        h = (h + 1) % num_headings
+    elif act == TURN_RIGHT:
+        h = (h - 1) % num_headings
+    return row, col, h, collided
+
+
+@numba.njit(cache=True, nogil=True)
+def _scan(
+    grid: np.ndarray,
+    known: np.ndarray,
+    seen: np.ndarray,
+    cell_row: int,
+    cell_col: int,
+    h: int,
+    tables: FusedTables,
+    grid_width: int,
+    new_cells: np.ndarray,
+) -> tuple[int, int, int]:
+    """The laser of a robot in padded cell ``(cell_row, cell_col)`` with heading ``h``: a
+    preorder walk of each in-view sector over the visible nodes only, revealing their world
+    values in its flattened belief ``known`` (and canvas cells in ``seen``, listed in
+    ``new_cells``). Returns ``(cells revealed, free ones among them, canvas cells listed)``."""
+    node_cell, node_span, sector_start = tables.node_cell, tables.node_span, tables.sector_start
+    cell_offsets, cell_flat = tables.cell_offsets, tables.cell_flat
+    fov_sectors, fov_sector_shift = tables.fov_sectors, tables.fov_sector_shift
+    height, width = tables.canvas
+    margin = tables.margin
+    num_sectors = sector_start.shape[0] - 1
+    centre = cell_row * grid_width + cell_col
+    newly, newly_free, count = 0, 0, 0
+    for s in range(num_sectors):
+        if (s - h - fov_sector_shift) % num_sectors >= fov_sectors:
+            continue
+        node, end = sector_start[s], sector_start[s + 1]
+        while node < end:
+            u = node_cell[node]
+            f = centre + cell_flat[u]
+            value = grid[f]
+            if known[f] == UNKNOWN:
+                known[f] = value
+                newly += 1
+                if value == FREE:
+                    newly_free += 1
+                # canvas cells only (MapSet maps have occupied borders: beams stop there)
+                r = cell_row + cell_offsets[u, 0] - margin
+                c = cell_col + cell_offsets[u, 1] - margin
+                if 0 <= r < height and 0 <= c < width:
+                    seen[r * width + c] = value
+                    new_cells[count] = r * width + c
+                    count += 1
+            node += 1 if value == FREE else node_span[node]
+    return newly, newly_free, count
+
+
+@numba.njit(cache=True, nogil=True)
+def _forward_blocked(known: np.ndarray, row, col, h: int, tables: FusedTables, grid_width: int):
+    """Whether the forward move from float32 ``(row, col)`` along ``h`` would hit a known
+    OCCUPIED cell of the flattened belief ``known`` at one of its sub-steps."""
+    step, fractions = tables.step, tables.fractions
+    for k in range(fractions.shape[0]):
+        frac = fractions[k]
+        step_row, step_col = step[h, 0], step[h, 1]
+        if _disc_hits(known, row + frac * step_row, col + frac * step_col, grid_width, tables.disc):
+            return True
+    return False
+
+
 @numba.njit(cache=True, nogil=True)
 def fused_step(
-    world: np.ndarray,
-    belief: np.ndarray,
-    observed: np.ndarray,
-    position: np.ndarray,
-    heading: np.ndarray,
-    known_free: np.ndarray,
-    component_free: np.ndarray,
-    box: np.ndarray,
+    state: FusedState,
     action: np.ndarray,
     rows: np.ndarray,
     moving: bool,
@@ -214,123 +323,63 @@ def fused_step(
     scan) and leaves every other row alone.
 
     Args:
-        world: ``[B, Hp, Wp]`` uint8 padded worlds (FREE / OCCUPIED).
-        belief: ``[B, Hp, Wp]`` uint8 padded beliefs; revealed cells take their world value.
-        observed: ``[B, H, W]`` uint8 copy of the beliefs over the canvas; revealed canvas cells
-            are written here too.
-        position: ``[B, 2]`` float32 ``(row, col)`` in padded cells; updated.
-        heading: ``[B]`` int64 heading indices; updated.
-        known_free: ``[B]`` int64 known free cells; updated.
-        component_free: ``[B]`` int64 free cells of each start's component.
-        box: ``[B, 4]`` int64 ``(row_min, row_max, col_min, col_max)`` (inclusive, padded cells)
-            enclosing every cell each belief may know; widened to each scan's reach.
+        state: the env state (:class:`FusedState`), updated.
         action: ``[B]`` int64 (read when ``moving``).
         rows: ``[R]`` int64 robots to process, each at most once.
         moving: whether to apply the actions first.
         tables: :func:`fused_tables` of the grids.
         out: where to write the outputs of ``rows``.
     """
-    step, fractions, disc = tables.step, tables.fractions, tables.disc
-    cell_offsets, cell_flat = tables.cell_offsets, tables.cell_flat
-    node_cell, node_span, sector_start = tables.node_cell, tables.node_span, tables.sector_start
-    fov_sectors, fov_sector_shift, reach = tables.fov_sectors, tables.fov_sector_shift, tables.reach
-    crop_table, heading_rad = tables.crop, tables.heading_rad
-    height, width = tables.canvas
-    margin, cell_area, threshold = tables.margin, tables.cell_area_m2, tables.coverage_threshold
-    action_mask, pose, reward, coverage_out = out.action_mask, out.pose, out.reward, out.coverage
-    collided_out, terminated, new_cells, new_count = (
-        out.collided,
-        out.terminated,
-        out.new_cells,
-        out.new_count,
-    )
-    num_headings, num_sub = step.shape[0], fractions.shape[0]
-    num_sectors = sector_start.shape[0] - 1
-    grid_width = world.shape[2]
-    world_flat = world.reshape(world.shape[0], -1)
-    belief_flat = belief.reshape(belief.shape[0], -1)
-    observed_flat = observed.reshape(observed.shape[0], -1)
+    position, heading, box = state.position, state.heading, state.box
+    reach, margin = tables.reach, tables.margin
+    grid_width = state.world.shape[2]
+    world_flat = state.world.reshape(state.world.shape[0], -1)
+    belief_flat = state.belief.reshape(state.belief.shape[0], -1)
+    observed_flat = state.observed.reshape(state.observed.shape[0], -1)
     local_flat = out.local_map.reshape(out.local_map.shape[0], -1)
     for i in range(rows.shape[0]):
         b = rows[i]
-        grid, known, seen = world_flat[b], belief_flat[b], observed_flat[b]
+        grid, known = world_flat[b], belief_flat[b]
         row, col, h = position[b, 0], position[b, 1], heading[b]
         collided = False
         if moving:
-            if action[b] == FORWARD:
-                step_row, step_col = step[h, 0], step[h, 1]
-                free_steps = 0
-                while free_steps < num_sub:
-                    frac = fractions[free_steps]
-                    if _disc_hits(
-                        grid, row + frac * step_row, col + frac * step_col, grid_width, disc
-                    ):
-                        break
-                    free_steps += 1
-                moved = np.float32(free_steps) / np.float32(num_sub)
-                row = row + moved * step_row
-                col = col + moved * step_col
-                position[b, 0], position[b, 1] = row, col
-                collided = free_steps < num_sub
-            elif action[b] == TURN_LEFT:
-                h = (h + 1) % num_headings
-            elif action[b] == TURN_RIGHT:
-                h = (h - 1) % num_headings
+            row, col, h, collided = _move(grid, row, col, h, action[b], tables, grid_width)
+            position[b, 0], position[b, 1] = row, col
             heading[b] = h
         cell_row, cell_col = int(np.floor(row)), int(np.floor(col))
-        centre = cell_row * grid_width + cell_col
-        # laser and belief: a preorder walk of each in-view sector over the visible nodes only
-        newly, newly_free, count = 0, 0, 0
-        for s in range(num_sectors):
-            if (s - h - fov_sector_shift) % num_sectors >= fov_sectors:
-                continue
-            node, end = sector_start[s], sector_start[s + 1]
-            while node < end:
-                u = node_cell[node]
-                f = centre + cell_flat[u]
-                value = grid[f]
-                if known[f] == UNKNOWN:
-                    known[f] = value
-                    newly += 1
-                    if value == FREE:
-                        newly_free += 1
-                    # canvas cells only (MapSet maps have occupied borders: beams stop there)
-                    r = cell_row + cell_offsets[u, 0] - margin
-                    c = cell_col + cell_offsets[u, 1] - margin
-                    if 0 <= r < height and 0 <= c < width:
-                        seen[r * width + c] = value
-                        new_cells[b, count] = r * width + c
-                        count += 1
-                node += 1 if value == FREE else node_span[node]
+        newly, newly_free, count = _scan(
+            grid,
+            known,
+            observed_flat[b],
+            cell_row,
+            cell_col,
+            h,
+            tables,
+            grid_width,
+            out.new_cells[b],
+        )
         box[b, 0] = min(box[b, 0], cell_row - reach)
         box[b, 1] = max(box[b, 1], cell_row + reach)
         box[b, 2] = min(box[b, 2], cell_col - reach)
         box[b, 3] = max(box[b, 3], cell_col + reach)
-        known_free[b] += newly_free
-        new_count[b] = count
+        state.known_free[b] += newly_free
+        out.new_count[b] = count
         # crop and action mask read the updated belief
-        crop = crop_table[h]
-        local = local_flat[b]
+        centre = cell_row * grid_width + cell_col
+        crop, local = tables.crop[h], local_flat[b]
         for k in range(crop.shape[0]):
             local[k] = known[centre + crop[k]]
-        blocked = False
-        for k in range(num_sub):
-            frac = fractions[k]
-            step_row, step_col = step[h, 0], step[h, 1]
-            if _disc_hits(known, row + frac * step_row, col + frac * step_col, grid_width, disc):
-                blocked = True
-                break
         for a in range(NUM_ACTIONS):
-            action_mask[b, a] = True
-        action_mask[b, FORWARD] = not blocked
-        coverage = np.float32(known_free[b]) / np.float32(component_free[b])
-        coverage_out[b, 0] = coverage
-        terminated[b, 0] = coverage >= threshold
-        reward[b, 0] = np.float32(newly) * cell_area
-        collided_out[b, 0] = collided
-        pose[b, 0] = row - np.float32(margin)
-        pose[b, 1] = col - np.float32(margin)
-        pose[b, 2] = heading_rad[h]
+            out.action_mask[b, a] = True
+        out.action_mask[b, FORWARD] = not _forward_blocked(known, row, col, h, tables, grid_width)
+        coverage = np.float32(state.known_free[b]) / np.float32(state.component_free[b])
+        out.coverage[b, 0] = coverage
+        out.terminated[b, 0] = coverage >= tables.coverage_threshold
+        out.reward[b, 0] = np.float32(newly) * tables.cell_area_m2
+        out.collided[b, 0] = collided
+        out.pose[b, 0] = row - np.float32(margin)
+        out.pose[b, 1] = col - np.float32(margin)
+        out.pose[b, 2] = tables.heading_rad[h]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -362,7 +411,7 @@ def start_rows(
     only where its row holds another map; the occupied margin never changes.
 
     Args:
-        world, belief, observed, box: as in :func:`fused_step`; updated (boxes emptied).
+        world, belief, observed, box: as in :class:`FusedState`; updated (boxes emptied).
         loaded: ``[B]`` int64 map each world row holds (-1: none yet); updated.
         rows: ``[R]`` int64 rows to start.
         map_index: ``[R]`` int64 map of each of them.
