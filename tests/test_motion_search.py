@@ -5,25 +5,24 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from explore.baselines.motion_search import (
+from explore.baselines.geodesic import (
     FAR,
     SIDE,
-    SearchConfig,
-    cast_view,
     field_bound,
     field_open,
     field_scratch,
     field_value,
-    forward_ok,
-    frontier_box,
     geodesic,
+)
+from explore.baselines.map_layers import forward_ok, frontier_box, label_clusters, update_layers
+from explore.baselines.motion_search import (
+    SearchConfig,
+    cast_view,
     heuristic_offset,
-    label_clusters,
     pose_search,
     search_scratch,
     search_tables,
     step_reach,
-    update_layers,
 )
 from explore.contract import FORWARD, FREE, OCCUPIED, TURN_LEFT, TURN_RIGHT, UNKNOWN
 from explore.envs import GridExplorerEnv

@@ -14,27 +14,31 @@ from typing import NamedTuple
 import numba
 import numpy as np
 
-from explore.baselines.motion_search import (
+from explore.baselines.geodesic import (
     FAR,
     FIELD_META,
     SIDE,
     GeodesicField,
-    SearchConfig,
-    SearchScratch,
-    SearchTables,
     field_bound,
     field_open,
     field_restore,
     field_save,
     field_scratch,
+    geodesic,
+)
+from explore.baselines.map_layers import (
     forward_ok,
     frontier_box,
-    geodesic,
     label_clusters,
-    pose_search,
     refresh_layers,
-    search_scratch,
     update_layers,
+)
+from explore.baselines.motion_search import (
+    SearchConfig,
+    SearchScratch,
+    SearchTables,
+    pose_search,
+    search_scratch,
 )
 from explore.contract import FORWARD, FREE, TURN_LEFT, UNKNOWN
 
@@ -160,7 +164,7 @@ class RowMemo(NamedTuple):
     Attributes:
         valid: ``[B]`` bool.
         sources: ``[B, S]`` int64 target cells, ``count`` ``[B]`` int64 of them.
-        cells, dist, meta: the saved field (:func:`~explore.baselines.motion_search.field_save`):
+        cells, dist, meta: the saved field (:func:`~explore.baselines.geodesic.field_save`):
             ``[B, C]`` int32 reached cells and distances, ``[B, FIELD_META]`` int64.
         casts: ``[B]`` int64 laser casts saved: cell ``[B, M]``, mask ``[B, M]``, unknown cells
             and counts ``[B, M, K]`` (all int64).
@@ -203,7 +207,7 @@ class ThreadScratch(NamedTuple):
         search: the A*'s (:func:`~explore.baselines.motion_search.search_scratch`).
         field: the geodesic field of the targets.
         label_seen: ``[H * W]`` int32, label_buffer ``[H * W]`` int64: of
-            :func:`~explore.baselines.motion_search.label_clusters`.
+            :func:`~explore.baselines.map_layers.label_clusters`.
         target: ``[H, W]`` bool target cells of the search, all False between searches.
     """
 

@@ -12,10 +12,10 @@ for bit: a forward move is checked at the env's own sub-step positions
 known free cells (unknown and off-map cells block), and lands on the last one; a turn changes the
 heading index by one. Every action costs one step. The search is A* with the heuristic of
 :func:`heuristic_steps`, a lower bound on the steps left taken from a geodesic distance field of
-the target frontier cells (:func:`geodesic`). Keeping one position per (cell, heading) makes it a
-hybrid A*: exact moves, merged states. On random rooms it finds as few steps as a brute-force
-search over exact poses with nothing merged (``tests/test_motion_search.py``); merging can in
-principle lose a path that only a different position in the same cell allows.
+the target frontier cells (:mod:`explore.baselines.geodesic`). Keeping one position per (cell,
+heading) makes it a hybrid A*: exact moves, merged states. On random rooms it finds as few steps
+as a brute-force search over exact poses with nothing merged (``tests/test_motion_search.py``);
+merging can in principle lose a path that only a different position in the same cell allows.
 
 **Viewing poses.** The env's laser is a trie of beam cells per sector
 (:mod:`explore.sim.raycast`); a pose *sees* a target frontier cell ``f`` when one of its beams
@@ -25,8 +25,8 @@ env's own visibility test on the known map, so a viewing pose never promises wha
 not deliver. A search may ask for a pose that reveals at least ``min_gain`` such unknown cells
 (counted once per beam-tree node).
 
-Distances of :func:`geodesic` are chamfer distances in fifths of a cell (5 per side step, 7 per
-diagonal step between cells whose two shared neighbours are free too).
+The map layers the search runs on are :mod:`explore.baselines.map_layers`'s, its distance field
+:mod:`explore.baselines.geodesic`'s.
 """
 
 import math
@@ -36,18 +36,13 @@ import numba
 import numpy as np
 import torch
 
+from explore.baselines.geodesic import FAR, SIDE, GeodesicField, field_value
+from explore.baselines.map_layers import forward_ok
 from explore.contract import FREE, UNKNOWN
 from explore.sim.geometry import disc_offsets
 from explore.sim.motion import forward_substeps
 from explore.sim.params import SimParams
 from explore.sim.raycast import laser_tables
-
-SIDE = 5
-"""Chamfer cost of a side step, in fifths of a cell (:func:`geodesic`)."""
-DIAGONAL = 7
-"""Chamfer cost of a diagonal step, in fifths of a cell."""
-FAR = np.int32(2**30)
-"""Geodesic distance of cells the field did not reach."""
 
 _KEY_BITS = 23  # A* heap entries: (f, -g) above the state key
 
@@ -221,506 +216,6 @@ def _pop(heap: np.ndarray, size: int) -> tuple[int, int]:
     return top, size
 
 
-# ------------------------------------------------------------------ map layers
-
-
-@numba.njit(cache=True, nogil=True)
-def update_layers(
-    belief: np.ndarray,
-    fits: np.ndarray,
-    frontier: np.ndarray,
-    half_width: np.ndarray,
-    row0: int,
-    row1: int,
-    col0: int,
-    col1: int,
-) -> None:
-    """Recompute two layers of one belief inside rows ``[row0, row1)`` x cols ``[col0, col1)``
-    (clipped to the map), in place.
-
-    Args:
-        belief: ``[H, W]`` uint8.
-        fits: ``[H, W]`` bool: the robot disc centred on the cell lies on known free cells only
-            (cells off the map are not free).
-        frontier: ``[H, W]`` bool: known free cell with an unknown 4-neighbour.
-        half_width: ``[2 R + 1]`` int64 (:attr:`SearchTables.disc_half_width`): the disc covers,
-            on row offset ``dr``, the columns within ``half_width[dr + R]`` of its centre.
-    """
-    height, width = belief.shape
-    r0, r1, c0, c1 = max(row0, 0), min(row1, height), max(col0, 0), min(col1, width)
-    if r0 >= r1 or c0 >= c1:
-        return
-    reach = (half_width.shape[0] - 1) // 2
-    widest = half_width.max()
-    # clear[i, j]: free columns on both sides of (r0 - reach + i, c0 + j), at most `widest`;
-    # -1 where that cell is not free
-    clear = np.full((r1 - r0 + 2 * reach, c1 - c0), -1, dtype=np.int64)
-    for i in range(clear.shape[0]):
-        r = r0 - reach + i
-        if r < 0 or r >= height:
-            continue
-        for c in range(c0, c1):
-            if belief[r, c] != FREE:
-                continue
-            k = 0
-            while (
-                k < widest
-                and c - k - 1 >= 0
-                and c + k + 1 < width
-                and belief[r, c - k - 1] == FREE
-                and belief[r, c + k + 1] == FREE
-            ):
-                k += 1
-            clear[i, c - c0] = k
-    for r in range(r0, r1):
-        for c in range(c0, c1):
-            if belief[r, c] != FREE:
-                fits[r, c] = False
-                frontier[r, c] = False
-                continue
-            frontier[r, c] = (
-                (r > 0 and belief[r - 1, c] == UNKNOWN)
-                or (r + 1 < height and belief[r + 1, c] == UNKNOWN)
-                or (c > 0 and belief[r, c - 1] == UNKNOWN)
-                or (c + 1 < width and belief[r, c + 1] == UNKNOWN)
-            )
-            ok = True
-            for i in range(half_width.shape[0]):
-                if clear[r - r0 + i, c - c0] < half_width[i]:
-                    ok = False
-                    break
-            fits[r, c] = ok
-
-
-@numba.njit(cache=True, nogil=True)
-def refresh_layers(
-    belief: np.ndarray,
-    seen: np.ndarray,
-    fits: np.ndarray,
-    frontier: np.ndarray,
-    half_width: np.ndarray,
-    row0: int,
-    row1: int,
-    col0: int,
-    col1: int,
-) -> bool:
-    """Bring the layers of :func:`update_layers` up to date inside rows ``[row0, row1)`` x
-    cols ``[col0, col1)``, recomputing them only around the cells where ``belief`` differs
-    from ``seen`` (``[H, W]`` uint8, the belief the layers were computed from; updated in
-    place). A layer cell depends on the belief within the disc's reach (and its 4-neighbours),
-    so the cells compared are the box grown by that reach, and the layers recomputed are those
-    within that reach of a changed cell: the same layers as :func:`update_layers` on the box.
-    Returns whether any cell changed."""
-    height, width = belief.shape
-    grow_r = max((half_width.shape[0] - 1) // 2, 1)
-    grow_c = max(half_width.max(), 1)
-    lo_r, hi_r, lo_c, hi_c = height, -1, width, -1
-    for r in range(max(row0 - grow_r, 0), min(row1 + grow_r, height)):
-        for c in range(max(col0 - grow_c, 0), min(col1 + grow_c, width)):
-            if belief[r, c] != seen[r, c]:
-                seen[r, c] = belief[r, c]
-                lo_r, hi_r = min(lo_r, r), max(hi_r, r)
-                lo_c, hi_c = min(lo_c, c), max(hi_c, c)
-    if hi_r >= 0:
-        update_layers(
-            belief,
-            fits,
-            frontier,
-            half_width,
-            lo_r - grow_r,
-            hi_r + grow_r + 1,
-            lo_c - grow_c,
-            hi_c + grow_c + 1,
-        )
-    return hi_r >= 0
-
-
-@numba.njit(cache=True, nogil=True)
-def forward_ok(
-    fits: np.ndarray, pos_r: float, pos_c: float, heading: int, substeps: np.ndarray, margin: int
-) -> bool:
-    """Whether the forward move from padded position ``(pos_r, pos_c)`` (float32) along heading
-    index ``heading`` keeps the disc on known free cells at every one of the env's sub-steps."""
-    height, width = fits.shape
-    for k in range(substeps.shape[1]):
-        r = np.int64(np.floor(np.float32(pos_r) + substeps[heading, k, 0])) - margin
-        c = np.int64(np.floor(np.float32(pos_c) + substeps[heading, k, 1])) - margin
-        if r < 0 or r >= height or c < 0 or c >= width or not fits[r, c]:
-            return False
-    return True
-
-
-@numba.njit(cache=True, nogil=True)
-def label_clusters(
-    frontier: np.ndarray,
-    blacklist: np.ndarray,
-    min_cells: int,
-    box: np.ndarray,
-    seen: np.ndarray,
-    mark: int,
-    buffer: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Clusters of frontier cells: 8-connected components of ``frontier & ~blacklist`` (both
-    ``[H, W]`` bool) with at least ``min_cells`` cells.
-
-    Args:
-        box: ``[4]`` int64 rows ``[box[0], box[1])`` x cols ``[box[2], box[3])`` that hold every
-            frontier cell (the whole map, or less when the caller knows where they are: the
-            clusters are the same, found in the same raster order).
-        seen: ``[H * W]`` int32 scratch: a cell is labelled where it equals ``mark``, which must
-            differ from every earlier call's.
-        buffer: ``[H * W]`` int64 scratch.
-
-    Returns:
-        ``cells [M]`` int64 flat cells of the kept clusters grouped by cluster (each in the
-        order of a breadth-first walk from its first cell in raster order), and ``starts [C + 1]``
-        int64 (cluster ``i`` holds ``cells[starts[i]:starts[i + 1]]``).
-    """
-    height, width = frontier.shape
-    starts = [0]
-    count = 0
-    for r0 in range(max(box[0], 0), min(box[1], height)):
-        for c0 in range(max(box[2], 0), min(box[3], width)):
-            seed = r0 * width + c0
-            if not frontier[r0, c0] or blacklist[r0, c0] or seen[seed] == mark:
-                continue
-            first = count
-            seen[seed] = mark
-            buffer[count] = seed
-            count += 1
-            head = first
-            while head < count:
-                cell = buffer[head]
-                head += 1
-                r, c = cell // width, cell % width
-                for dr in range(-1, 2):
-                    for dc in range(-1, 2):
-                        rr, cc = r + dr, c + dc
-                        if rr < 0 or rr >= height or cc < 0 or cc >= width:
-                            continue
-                        nb = rr * width + cc
-                        if seen[nb] != mark and frontier[rr, cc] and not blacklist[rr, cc]:
-                            seen[nb] = mark
-                            buffer[count] = nb
-                            count += 1
-            if count - first < min_cells:
-                count = first  # labelled, too small to keep
-            else:
-                starts.append(count)
-    return buffer[:count].copy(), np.array(starts, dtype=np.int64)
-
-
-@numba.njit(cache=True, nogil=True)
-def frontier_box(frontier: np.ndarray, box: np.ndarray) -> None:
-    """Write into ``box`` ``[4]`` int64 the bounding rows and cols ``[r0, r1, c0, c1)`` of the
-    true cells of ``frontier`` ``[H, W]`` bool (an empty box when there are none)."""
-    height, width = frontier.shape
-    box[0], box[1], box[2], box[3] = height, 0, width, 0
-    for r in range(height):
-        for c in range(width):
-            if frontier[r, c]:
-                box[0], box[1] = min(box[0], r), max(box[1], r + 1)
-                box[2], box[3] = min(box[2], c), max(box[3], c + 1)
-
-
-# ------------------------------------------------------------------- geodesics
-
-
-_BUCKETS = 8  # a circular bucket per distance, more than the longest step (DIAGONAL)
-FIELD_META = 7 + _BUCKETS
-"""Length of a geodesic field's ``meta`` array (:func:`field_open`)."""
-
-
-class GeodesicField(NamedTuple):
-    """A chamfer geodesic field grown on demand (:func:`field_open`), over maps of ``H * W``
-    cells.
-
-    Attributes:
-        dist: ``[H * W]`` int32 tentative distances, :data:`FAR` where not reached yet.
-        buckets: ``[_BUCKETS, H * W]`` int32 the cells waiting at each distance (a cell enters
-            a bucket at most once per distance).
-        touched: ``[H * W]`` int64 the cells whose ``dist`` was set.
-        meta: ``[FIELD_META]`` int64: cells waiting, stop bound (:data:`FAR` until the stop
-            cell is settled), touched count, stop cell, slack, directed, the distance being
-            settled, then the size of each bucket.
-    """
-
-    dist: np.ndarray
-    buckets: np.ndarray
-    touched: np.ndarray
-    meta: np.ndarray
-
-
-@numba.njit(cache=True, nogil=True)
-def field_scratch(cells: int) -> GeodesicField:
-    """An empty :class:`GeodesicField` for maps of ``cells`` cells."""
-    return GeodesicField(
-        np.full(cells, FAR, dtype=np.int32),
-        np.empty((_BUCKETS, cells), dtype=np.int32),
-        np.empty(cells, dtype=np.int64),
-        np.zeros(FIELD_META, dtype=np.int64),
-    )
-
-
-class SearchScratch(NamedTuple):
-    """The scratch of :func:`pose_search` over maps of ``H * W`` cells and ``K`` headings,
-    reused across searches: an entry is valid where its stamp equals the search's ``stamp``.
-
-    Attributes:
-        g: ``[H * W * K]`` int32 steps from the start to each state.
-        stamp: ``[H * W * K]`` int32 the search that wrote the state's entries.
-        parent: ``[H * W * K]`` int32 parent state * 4 + the action from it.
-        pos: ``[H * W * K, 2]`` float32 padded position of the best path to each state.
-        cast_stamp: ``[H * W]`` int32 the search that cast from the cell (:func:`cast_view`).
-        cast_mask: ``[H * W]`` int64 the seeing sectors' bit mask of each cast cell.
-        cast_u: ``[H * W, K]`` int64 the unknown cell each seeing sector reveals.
-        cast_count: ``[H * W, K]`` int64 how many unknown cells each sector reveals.
-        heap: ``[3 max_expansions + 8]`` int64 the A* heap.
-    """
-
-    g: np.ndarray
-    stamp: np.ndarray
-    parent: np.ndarray
-    pos: np.ndarray
-    cast_stamp: np.ndarray
-    cast_mask: np.ndarray
-    cast_u: np.ndarray
-    cast_count: np.ndarray
-    heap: np.ndarray
-
-
-def search_scratch(cells: int, num_headings: int, max_expansions: int) -> SearchScratch:
-    """Empty :class:`SearchScratch` for maps of ``cells`` cells and ``max_expansions``."""
-    states = cells * num_headings
-    return SearchScratch(
-        g=np.zeros(states, dtype=np.int32),
-        stamp=np.zeros(states, dtype=np.int32),
-        parent=np.zeros(states, dtype=np.int32),
-        pos=np.zeros((states, 2), dtype=np.float32),
-        cast_stamp=np.zeros(cells, dtype=np.int32),
-        cast_mask=np.zeros(cells, dtype=np.int64),
-        cast_u=np.zeros((cells, num_headings), dtype=np.int64),
-        cast_count=np.zeros((cells, num_headings), dtype=np.int64),
-        heap=np.empty(3 * max_expansions + 8, dtype=np.int64),
-    )
-
-
-class SearchConfig(NamedTuple):
-    """What bounds a :func:`pose_search`, from the planner's settings.
-
-    Attributes:
-        view_range2: squared reach of a viewing pose's beams, cells^2 (:func:`cast_view`).
-        offset: cells of :func:`heuristic_offset`.
-        reach: cells of :func:`step_reach`.
-        max_expansions: the search gives up after this many expanded states.
-    """
-
-    view_range2: float
-    offset: float
-    reach: float
-    max_expansions: int
-
-
-@numba.njit(cache=True, nogil=True)
-def field_open(
-    sources: np.ndarray, directed: bool, stop_cell: int, slack: int, field: GeodesicField
-) -> None:
-    """Start the chamfer geodesic field of ``sources`` (``[S]`` int64 flat cells at distance 0;
-    ``directed``, ``stop_cell``, ``slack``: :func:`geodesic`), to be grown on demand by
-    :func:`field_value`; forgets the previous field held in the same scratch.
-
-    The field grows as Dijkstra's algorithm with a bucket queue (Dial's): chamfer distances
-    are integers and a step adds at most :data:`DIAGONAL`, so the cells waiting to be settled
-    lie in ``_BUCKETS`` circular buckets, one per distance. ``field`` is the scratch it is
-    grown in (:func:`field_scratch` before the first call).
-    """
-    dist, buckets, touched, meta = field
-    for i in range(meta[2]):
-        dist[touched[i]] = FAR
-    meta[7:] = 0
-    count = 0
-    for s in sources:
-        if dist[s] != 0:
-            dist[s] = 0
-            touched[count] = s
-            count += 1
-            buckets[0, meta[7]] = s
-            meta[7] += 1
-    meta[0], meta[1], meta[2] = count, FAR, count
-    meta[3], meta[4], meta[5], meta[6] = stop_cell, slack, directed, 0
-
-
-@numba.njit(cache=True, nogil=True)
-def _field_grow(belief: np.ndarray, fits: np.ndarray, until: int, field: GeodesicField) -> None:
-    """Settle the field's cells in order of distance until the next distance is at least
-    ``until``, beyond the stop bound, or no cell waits (:func:`geodesic`)."""
-    height, width = belief.shape
-    dist, buckets, touched, meta = field
-    waiting, bound, count, stop_cell, directed, d = (
-        meta[0],
-        meta[1],
-        meta[2],
-        meta[3],
-        meta[5],
-        meta[6],
-    )
-    while waiting > 0:
-        slot = d % _BUCKETS
-        if meta[7 + slot] == 0:
-            d += 1
-            continue
-        if d >= until or d > bound:
-            break
-        while meta[7 + slot] > 0:  # a step adds at least SIDE: this bucket only shrinks
-            meta[7 + slot] -= 1
-            waiting -= 1
-            cell = np.int64(buckets[slot, meta[7 + slot]])
-            if d != dist[cell]:
-                continue
-            if cell == stop_cell:
-                bound = 2 * d + meta[4]
-            r, c = cell // width, cell % width
-            open_from = fits[r, c] or d == 0 or not directed  # d == 0: a source
-            for dr in range(-1, 2):
-                for dc in range(-1, 2):
-                    if dr == 0 and dc == 0:
-                        continue
-                    rr, cc = r + dr, c + dc
-                    if rr < 0 or rr >= height or cc < 0 or cc >= width or belief[rr, cc] != FREE:
-                        continue
-                    if not open_from and fits[rr, cc]:
-                        continue
-                    if dr != 0 and dc != 0:
-                        if belief[r, cc] != FREE or belief[rr, c] != FREE:
-                            continue
-                        nd = d + DIAGONAL
-                    else:
-                        nd = d + SIDE
-                    nb = rr * width + cc
-                    if nd < dist[nb]:
-                        if dist[nb] == FAR:
-                            touched[count] = nb
-                            count += 1
-                        dist[nb] = nd
-                        to = 7 + nd % _BUCKETS
-                        buckets[nd % _BUCKETS, meta[to]] = nb
-                        meta[to] += 1
-                        waiting += 1
-        d += 1
-    meta[0], meta[1], meta[2], meta[6] = waiting, bound, count, d
-
-
-@numba.njit(cache=True, nogil=True)
-def field_value(belief: np.ndarray, fits: np.ndarray, cell: int, field: GeodesicField) -> int:
-    """The field's distance at flat ``cell``, exactly as :func:`geodesic` gives it (fifths of a
-    cell; :data:`FAR` where not reached or beyond the stop bound), growing the field as far as
-    that needs: once the next cell to settle is no nearer than ``cell``, ``cell`` is final."""
-    dist = field.dist
-    while True:
-        d = dist[cell]
-        _field_grow(belief, fits, d, field)
-        if dist[cell] == d:
-            break
-    return dist[cell] if dist[cell] <= field.meta[1] else FAR
-
-
-@numba.njit(cache=True, nogil=True)
-def field_bound(belief: np.ndarray, fits: np.ndarray, field: GeodesicField) -> int:
-    """Settle the stop cell and return the stop bound ``2 d(stop cell) + slack`` (:data:`FAR`
-    when the stop cell is not reached): the bound of :func:`geodesic`, from then on in force."""
-    meta = field.meta
-    d = field_value(belief, fits, meta[3], field)
-    if meta[1] == FAR and d < FAR:
-        meta[1] = 2 * d + meta[4]
-    return meta[1]
-
-
-@numba.njit(cache=True, nogil=True)
-def field_save(
-    field: GeodesicField, saved_cells: np.ndarray, saved_dist: np.ndarray, saved_meta: np.ndarray
-) -> bool:
-    """Copy the field held in the scratch (:func:`field_open`) into ``saved_cells``,
-    ``saved_dist`` (``[C]`` int32: its reached cells and their distances) and ``saved_meta``
-    (``[FIELD_META]`` int64), for :func:`field_restore`; False (nothing saved) when it has
-    reached more than ``C`` cells."""
-    dist, touched, meta = field.dist, field.touched, field.meta
-    count = meta[2]
-    if count > saved_cells.shape[0]:
-        return False
-    for i in range(count):
-        saved_cells[i] = touched[i]
-        saved_dist[i] = dist[touched[i]]
-    saved_meta[:] = meta
-    return True
-
-
-@numba.njit(cache=True, nogil=True)
-def field_restore(
-    stop_cell: int,
-    saved_cells: np.ndarray,
-    saved_dist: np.ndarray,
-    saved_meta: np.ndarray,
-    field: GeodesicField,
-) -> None:
-    """Put a field saved by :func:`field_save` back into the scratch, as if just opened with
-    the same sources on the same map but stopped at ``stop_cell``: its settled cells stay
-    settled (their distances do not depend on the stop cell), the cells that were waiting
-    wait again, and the stop bound is unknown until :func:`field_bound`."""
-    dist, buckets, touched, meta = field
-    for i in range(meta[2]):
-        dist[touched[i]] = FAR
-    count, level = saved_meta[2], saved_meta[6]
-    meta[7:] = 0
-    waiting = 0
-    for i in range(count):
-        cell, d = np.int64(saved_cells[i]), saved_dist[i]
-        touched[i] = cell
-        dist[cell] = d
-        if d >= level:  # not settled yet
-            slot = d % _BUCKETS
-            buckets[slot, meta[7 + slot]] = cell
-            meta[7 + slot] += 1
-            waiting += 1
-    meta[0], meta[1], meta[2], meta[3] = waiting, FAR, count, stop_cell
-    meta[4], meta[5], meta[6] = saved_meta[4], saved_meta[5], level
-
-
-@numba.njit(cache=True, nogil=True)
-def geodesic(
-    belief: np.ndarray,
-    fits: np.ndarray,
-    sources: np.ndarray,
-    directed: bool,
-    stop_cell: int,
-    slack: int,
-) -> np.ndarray:
-    """Chamfer geodesic distance (fifths of a cell) over known free cells from ``sources``.
-
-    Args:
-        belief: ``[H, W]`` uint8; fits: ``[H, W]`` bool (:func:`update_layers`).
-        sources: ``[S]`` int64 flat cells at distance 0.
-        directed: path distances of the robot: from a cell where the disc fits (or a source)
-            any free neighbour may follow, from any other free cell only free cells where the
-            disc does not fit either (a path may end in a gap too narrow for the robot, not go
-            through it).
-        stop_cell: once this flat cell is settled, stop at ``2 d(stop_cell) + slack`` (-1: run
-            to the end).
-
-    Returns:
-        ``[H * W]`` int32, :data:`FAR` where not reached (and beyond the stop bound).
-    """
-    cells = belief.size
-    field = field_scratch(cells)
-    field_open(sources, directed, stop_cell, slack, field)
-    _field_grow(belief, fits, FAR + 1, field)
-    dist, bound = field.dist, field.meta[1]
-    if bound < FAR:
-        for i in range(cells):
-            if dist[i] > bound:
-                dist[i] = FAR
-    return dist
-
-
 @numba.njit(cache=True, nogil=True)
 def heuristic_steps(dist: int, bound: int, offset: float, reach: float) -> float:
     """A* heuristic: a lower bound on the steps from a cell at chamfer distance ``dist`` (fifths
@@ -792,6 +287,65 @@ def cast_view(
 
 
 # ---------------------------------------------------------------------- search
+
+
+class SearchScratch(NamedTuple):
+    """The scratch of :func:`pose_search` over maps of ``H * W`` cells and ``K`` headings,
+    reused across searches: an entry is valid where its stamp equals the search's ``stamp``.
+
+    Attributes:
+        g: ``[H * W * K]`` int32 steps from the start to each state.
+        stamp: ``[H * W * K]`` int32 the search that wrote the state's entries.
+        parent: ``[H * W * K]`` int32 parent state * 4 + the action from it.
+        pos: ``[H * W * K, 2]`` float32 padded position of the best path to each state.
+        cast_stamp: ``[H * W]`` int32 the search that cast from the cell (:func:`cast_view`).
+        cast_mask: ``[H * W]`` int64 the seeing sectors' bit mask of each cast cell.
+        cast_u: ``[H * W, K]`` int64 the unknown cell each seeing sector reveals.
+        cast_count: ``[H * W, K]`` int64 how many unknown cells each sector reveals.
+        heap: ``[3 max_expansions + 8]`` int64 the A* heap.
+    """
+
+    g: np.ndarray
+    stamp: np.ndarray
+    parent: np.ndarray
+    pos: np.ndarray
+    cast_stamp: np.ndarray
+    cast_mask: np.ndarray
+    cast_u: np.ndarray
+    cast_count: np.ndarray
+    heap: np.ndarray
+
+
+def search_scratch(cells: int, num_headings: int, max_expansions: int) -> SearchScratch:
+    """Empty :class:`SearchScratch` for maps of ``cells`` cells and ``max_expansions``."""
+    states = cells * num_headings
+    return SearchScratch(
+        g=np.zeros(states, dtype=np.int32),
+        stamp=np.zeros(states, dtype=np.int32),
+        parent=np.zeros(states, dtype=np.int32),
+        pos=np.zeros((states, 2), dtype=np.float32),
+        cast_stamp=np.zeros(cells, dtype=np.int32),
+        cast_mask=np.zeros(cells, dtype=np.int64),
+        cast_u=np.zeros((cells, num_headings), dtype=np.int64),
+        cast_count=np.zeros((cells, num_headings), dtype=np.int64),
+        heap=np.empty(3 * max_expansions + 8, dtype=np.int64),
+    )
+
+
+class SearchConfig(NamedTuple):
+    """What bounds a :func:`pose_search`, from the planner's settings.
+
+    Attributes:
+        view_range2: squared reach of a viewing pose's beams, cells^2 (:func:`cast_view`).
+        offset: cells of :func:`heuristic_offset`.
+        reach: cells of :func:`step_reach`.
+        max_expansions: the search gives up after this many expanded states.
+    """
+
+    view_range2: float
+    offset: float
+    reach: float
+    max_expansions: int
 
 
 @numba.njit(cache=True, nogil=True)
@@ -926,10 +480,11 @@ def pose_search(
     """A* over (cell, heading) from a pose to the nearest viewing pose of a target cell.
 
     Args:
-        belief, fits: ``[H, W]`` (:func:`update_layers`); target: ``[H, W]`` bool target cells.
-        field: the undirected geodesic field of the targets (:func:`field_open`, stopped at
-            the start cell, its bound settled by :func:`field_bound`), grown as the search
-            reads it.
+        belief, fits: ``[H, W]`` (:mod:`explore.baselines.map_layers`); target: ``[H, W]`` bool
+            target cells.
+        field: the undirected geodesic field of the targets (opened stopped at the start cell,
+            its bound settled by :func:`~explore.baselines.geodesic.field_bound`), grown as the
+            search reads it.
         start_r, start_c: padded float32 position (pose + ``tables.margin``); start_heading:
             index.
         config: the search's bounds (:class:`SearchConfig`).
