@@ -1,6 +1,8 @@
 """Frontier exploration planned over the robot's real moves, to poses that see the frontier.
 
-One planning core (:mod:`explore.baselines.motion_search`), three objectives, each a TorchRL policy:
+One planning core (:mod:`explore.baselines.motion_search`, stepped for every row by the compiled
+kernel of :mod:`explore.baselines.motion_rows`), three objectives, each a TorchRL policy with its
+settings dataclass beside it:
 
 * :class:`NearestFrontierPlanner` -- Yamauchi (1997): the nearest frontier, in steps: one A*
   whose goals are the viewing poses of every frontier cluster;
@@ -31,8 +33,8 @@ Every policy reads ``belief [B, H, W]``, ``pose [B, 3]`` and ``collided [B, 1]``
    not blacklisted), the objective's choice, then an A* over (cell, heading) to the nearest pose
    from which the env's laser reveals at least ``min_gain_cells`` unknown cells behind frontier
    cells of the choice, or the nearest that reveals any when none does
-   (:func:`explore.baselines.motion_search.pose_search`). A choice with no reachable viewing pose is
-   **blacklisted** (its cells) and the next one is tried, up to ``max_tries`` per step; so is a
+   (:func:`explore.baselines.motion_search.pose_search`). A choice with no reachable viewing pose
+   is **blacklisted** (its cells) and the next one is tried, up to ``max_tries`` per step; so is a
    target still unknown once its plan is used up or after ``len(plan) + timeout_steps`` steps
    (the progress timeout; the motion is exact, so neither happens unless the map lied);
 4. **no goal** when no cluster is left: the row says so (:attr:`no_goal`) and turns in place.
