@@ -107,7 +107,7 @@ def test_eval_config_ranges_and_baseline_arguments_are_checked():
         validate_eval_config(cfg)
     lines = [line.strip() for line in str(error.value).splitlines()[1:]]
     assert lines[0] == "maps.limit=0 must be >= 1" and lines[1] == "steps=0 must be >= 1"
-    assert lines[2].startswith("baselines.greedy_frontier: block and min_cluster_cells")
+    assert lines[2] == "baselines.greedy_frontier: GreedyFrontierSettings.block=0 must be >= 1"
 
 
 def test_eval_compare_to_must_be_an_evaluated_policy():

@@ -22,14 +22,14 @@ tensordicts) asks a fresh copy of the planner, which has no memory of earlier st
 
 import copy
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Bounded, Composite
 
-from explore.baselines import NearestFrontierPolicy, make_baseline
+from explore.baselines import PLANNERS
 from explore.contract import (
     BELIEF_KEY,
     COLLIDED_KEY,
@@ -60,7 +60,7 @@ class PlannerHintSettings:
     planner: str = observed("greedy_frontier")
     """greedy_frontier (block and min_cluster_cells below) or a planner over real moves with
     its defaults and min_cluster_cells (explore_lite sizes frontiers by its own
-    min_frontier_size_m)"""
+    min_frontier_size_m); the shipped dqn_houseexpo was trained with nearest_frontier"""
     block: int = observed(4)
     """greedy_frontier's block side, cells"""
     min_cluster_cells: int = observed(8)
@@ -74,14 +74,13 @@ class PlannerHintSettings:
 
 
 def hint_planner(params: SimParams, settings: PlannerHintSettings) -> TensorDictModuleBase:
-    """The planner ``settings`` names, built for ``params``."""
-    if settings.planner == "greedy_frontier":
-        return NearestFrontierPolicy(
-            params, block=settings.block, min_cluster_cells=settings.min_cluster_cells
-        )
-    if settings.planner == "explore_lite":  # it sizes frontiers by its min_frontier_size_m
-        return make_baseline(settings.planner, params)
-    return make_baseline(settings.planner, params, min_cluster_cells=settings.min_cluster_cells)
+    """The planner ``settings`` names, built for ``params`` with its own defaults and the hint's
+    ``block`` and ``min_cluster_cells`` where its settings have them."""
+    offered = {f.name for f in fields(PLANNERS[settings.planner].settings)}
+    shared = {"block": settings.block, "min_cluster_cells": settings.min_cluster_cells}
+    return PLANNERS.build(
+        settings.planner, params, **{k: v for k, v in shared.items() if k in offered}
+    )
 
 
 class PlannerHintTransform(BeliefImageTransform):
