@@ -1,7 +1,8 @@
 """explore: robot exploration on 2D floor plans with TorchRL.
 
-Importing the package registers the gymnasium env :data:`GYM_ENV_ID` by its entry-point string,
-so ``gymnasium.make(GYM_ENV_ID)`` works after ``import explore`` while importing a kernel
+Importing the package registers the gymnasium env :data:`GYM_ENV_ID` by its entry-point strings,
+so ``gymnasium.make(GYM_ENV_ID)`` and ``gymnasium.make_vec(GYM_ENV_ID, num_envs)`` work after
+``import explore`` while importing a kernel
 module (``import explore.sim``) loads torch and nothing heavier: TorchRL and the env classes
 load only when the env is made.
 
@@ -18,9 +19,14 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import gymnasium  # noqa: E402  (after the OpenMP setting, which must precede torch)
 
 GYM_ENV_ID = "explore/GridExplorer-v0"
-"""One robot on procedural floor plans behind the gymnasium API (:mod:`explore.envs.gym`)."""
+"""The reference paper's training env behind the gymnasium API: ``gymnasium.make`` gives one
+robot (:mod:`explore.envs.gym`), ``gymnasium.make_vec(..., vectorization_mode=
+"vector_entry_point")`` many robots in one batched simulator (:mod:`explore.envs.gym_vector`)."""
 
 if GYM_ENV_ID not in gymnasium.registry:
     gymnasium.register(
-        id=GYM_ENV_ID, entry_point="explore.envs.gym:GridExplorerGymEnv", max_episode_steps=200
+        id=GYM_ENV_ID,
+        entry_point="explore.envs.gym:GridExplorerGymEnv",
+        vector_entry_point="explore.envs.gym_vector:GridExplorerVectorEnv",
+        max_episode_steps=200,
     )

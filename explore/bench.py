@@ -15,6 +15,11 @@ Figures (one JSON object on stdout, progress on stderr):
   ``full_env_frontier_field`` the same with the FrontierFieldTransform and its progress reward,
   ``full_env_planner_hint`` with the PlannerHintTransform too (``greedy_frontier``, the shipped
   policy's), ``full_env_nearest_hint`` with ``nearest_frontier`` as the hint's planner.
+* ``gym_vector``: the gymnasium vector env (:class:`~explore.envs.gym_vector.
+  GridExplorerVectorEnv`, numpy in and out, same-step autoreset) at B=256 beside the TorchRL env
+  it steps (``torchrl_steps_per_s``: its ``torchrl_env``, the composed training env with the
+  reference paper's observation and no reward shaping, through ``step_and_maybe_reset``),
+  measured one after the other on the same maps; ``ratio`` = gymnasium / TorchRL.
 * ``training``: the default ``configs/train.yaml`` loop (collector, prioritized replay,
   Double DQN updates) for a few batches after warm-up: frames collected per second (collection
   only), gradient updates per second, the milliseconds of an update and of sampling (and
@@ -34,6 +39,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig
@@ -52,6 +58,7 @@ from explore.agents.replay import bytes_per_transition
 from explore.config import validate_train_config
 from explore.contract import OBSERVATION_KEY
 from explore.envs import GridExplorerEnv
+from explore.envs.gym_vector import GridExplorerVectorEnv
 from explore.maps import procedural_mapset
 from explore.memory import keep_freed_memory
 from explore.pipeline import make_env, make_maps, observation_levels, planner_hint_channel
@@ -146,6 +153,35 @@ def bench_full_env(num: int, steps: int, device: str, overrides: tuple[str, ...]
     seconds = _timed_steps(env, steps)
     result = {"steps_per_s": round(num / seconds), "step_ms": round(seconds * 1e3, 3)}
     print(f"full env {device} B={num} {' '.join(overrides)}: {result}", file=sys.stderr)
+    return result
+
+
+def _timed_vector_steps(env: GridExplorerVectorEnv, steps: int, warmup: int = 3) -> float:
+    """Seconds per ``env.step`` call of a gymnasium vector env, median over ``steps`` calls."""
+    actions = np.random.default_rng(0).integers(3, size=(steps + warmup, env.num_envs))
+    env.reset(seed=0)
+    times = []
+    for action in actions:
+        start = time.perf_counter()
+        env.step(action)
+        times.append(time.perf_counter() - start)
+    times = sorted(times[warmup:])
+    return times[len(times) // 2]
+
+
+def bench_gym_vector(maps, num: int, steps: int, device: str) -> dict:
+    """Steps/s of the gymnasium vector env and of the TorchRL env behind it, side by side."""
+    env = GridExplorerVectorEnv(num, maps=maps, device=device)
+    torchrl_seconds = _timed_steps(env.torchrl_env, steps)
+    gym_seconds = _timed_vector_steps(env, steps)
+    result = {
+        "steps_per_s": round(num / gym_seconds),
+        "step_ms": round(gym_seconds * 1e3, 3),
+        "torchrl_steps_per_s": round(num / torchrl_seconds),
+        "torchrl_step_ms": round(torchrl_seconds * 1e3, 3),
+        "ratio": round(torchrl_seconds / gym_seconds, 3),
+    }
+    print(f"gym vector env {device} B={num}: {result}", file=sys.stderr)
     return result
 
 
@@ -267,6 +303,7 @@ def main(argv: list[str] | None = None) -> dict:
             d: bench_full_env(args.full_env_batch, steps, d, tuple(NEAREST_HINT_OVERRIDES))
             for d in devices
         },
+        "gym_vector": {d: bench_gym_vector(maps, args.full_env_batch, steps, d) for d in devices},
     }
     if train_batches:
         report["training"] = bench_training(train_batches, tuple(args.train_overrides))

@@ -236,9 +236,10 @@ HOUSEEXPO_PATH_VARIABLE = "EXPLORE_HOUSEEXPO"
 """Environment variable the configs read for the HouseExpo download (``env.houseexpo_path``)."""
 
 GET_HOUSEEXPO = (
-    f"Get HouseExpo's json.tar.gz from {HOUSEEXPO_URL} (the maps are not shipped with explore) "
-    f"and put it at data/houseexpo/json.tar.gz, or point ${HOUSEEXPO_PATH_VARIABLE} (or "
-    f"env.houseexpo_path) at it or at its unpacked json/ directory."
+    "Download HouseExpo's json.tar.gz (the maps are not shipped with explore) with "
+    "`python -m explore.maps.download`, which puts it at data/houseexpo/json.tar.gz (or at "
+    f"${HOUSEEXPO_PATH_VARIABLE} if set), or point ${HOUSEEXPO_PATH_VARIABLE} (or "
+    f"env.houseexpo_path) at a copy or at its unpacked json/ directory ({HOUSEEXPO_URL})."
 )
 """What to do about a missing HouseExpo download."""
 
