@@ -4,6 +4,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 
 def test_bench_stdout_is_json_alone(tmp_path):
     out = tmp_path / "bench.json"
@@ -20,3 +22,8 @@ def test_bench_stdout_is_json_alone(tmp_path):
     assert base["steps_per_s"] > 0
     assert base["partial_reset_own_ms"] > 0
     assert {"full_env", "full_env_frontier_field", "full_env_planner_hint"} <= report.keys()
+    gym_vector = report["gym_vector"]["cpu"]  # the gymnasium vector env beside its TorchRL env
+    assert gym_vector["steps_per_s"] > 0 and gym_vector["torchrl_steps_per_s"] > 0
+    assert gym_vector["ratio"] == pytest.approx(
+        gym_vector["torchrl_step_ms"] / gym_vector["step_ms"], abs=0.01
+    )
