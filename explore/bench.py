@@ -18,8 +18,8 @@ Figures (one JSON object on stdout, progress on stderr):
 * ``gym_vector``: the gymnasium vector env (:class:`~explore.envs.gym_vector.
   GridExplorerVectorEnv`, numpy in and out, same-step autoreset) at B=256 beside the TorchRL env
   it steps (``torchrl_steps_per_s``: its ``torchrl_env``, the composed training env with the
-  reference paper's observation and no reward shaping, through ``step_and_maybe_reset``),
-  measured one after the other on the same maps; ``ratio`` = gymnasium / TorchRL.
+  reference paper's observation and no reward shaping, through ``step_and_maybe_reset``), their
+  steps interleaved on the same maps and actions; ``ratio`` = gymnasium / TorchRL steps/s.
 * ``training``: the default ``configs/train.yaml`` loop (collector, prioritized replay,
   Double DQN updates) for a few batches after warm-up: frames collected per second (collection
   only), gradient updates per second, the milliseconds of an update and of sampling (and
@@ -156,30 +156,32 @@ def bench_full_env(num: int, steps: int, device: str, overrides: tuple[str, ...]
     return result
 
 
-def _timed_vector_steps(env: GridExplorerVectorEnv, steps: int, warmup: int = 3) -> float:
-    """Seconds per ``env.step`` call of a gymnasium vector env, median over ``steps`` calls."""
-    actions = np.random.default_rng(0).integers(3, size=(steps + warmup, env.num_envs))
-    env.reset(seed=0)
-    times = []
+def bench_gym_vector(maps, num: int, steps: int, device: str, warmup: int = 3) -> dict:
+    """Steps/s of the gymnasium vector env and of the TorchRL env behind it (a twin of its
+    ``torchrl_env`` stepped through ``step_and_maybe_reset``), their steps interleaved so that
+    both see the same load; medians over ``steps`` steps each."""
+    gym_env = GridExplorerVectorEnv(num, maps=maps, device=device)
+    torchrl_env = GridExplorerVectorEnv(num, maps=maps, device=device).torchrl_env
+    actions = np.random.default_rng(0).integers(3, size=(steps + warmup, num))
+    gym_env.reset(seed=0)
+    td = torchrl_env.reset()
+    gym_times, torchrl_times = [], []
     for action in actions:
         start = time.perf_counter()
-        env.step(action)
-        times.append(time.perf_counter() - start)
-    times = sorted(times[warmup:])
-    return times[len(times) // 2]
-
-
-def bench_gym_vector(maps, num: int, steps: int, device: str) -> dict:
-    """Steps/s of the gymnasium vector env and of the TorchRL env behind it, side by side."""
-    env = GridExplorerVectorEnv(num, maps=maps, device=device)
-    torchrl_seconds = _timed_steps(env.torchrl_env, steps)
-    gym_seconds = _timed_vector_steps(env, steps)
+        td["action"] = torch.as_tensor(action, device=torchrl_env.device)
+        _, td = torchrl_env.step_and_maybe_reset(td)
+        middle = time.perf_counter()
+        gym_env.step(action)
+        torchrl_times.append(middle - start)
+        gym_times.append(time.perf_counter() - middle)
+    gym_s = sorted(gym_times[warmup:])[steps // 2]
+    torchrl_s = sorted(torchrl_times[warmup:])[steps // 2]
     result = {
-        "steps_per_s": round(num / gym_seconds),
-        "step_ms": round(gym_seconds * 1e3, 3),
-        "torchrl_steps_per_s": round(num / torchrl_seconds),
-        "torchrl_step_ms": round(torchrl_seconds * 1e3, 3),
-        "ratio": round(torchrl_seconds / gym_seconds, 3),
+        "steps_per_s": round(num / gym_s),
+        "step_ms": round(gym_s * 1e3, 3),
+        "torchrl_steps_per_s": round(num / torchrl_s),
+        "torchrl_step_ms": round(torchrl_s * 1e3, 3),
+        "ratio": round(torchrl_s / gym_s, 3),
     }
     print(f"gym vector env {device} B={num}: {result}", file=sys.stderr)
     return result
