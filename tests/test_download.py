@@ -6,13 +6,14 @@ import hashlib
 import io
 import json
 import random
+import subprocess
 import tarfile
 import threading
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import pytest
 
-from explore.maps.download import main
+from explore.maps.download import checksum_of, main
 
 
 def small_archive() -> bytes:
@@ -134,7 +135,7 @@ def test_interrupted_download_leaves_only_the_part_and_a_rerun_finishes_it(serve
 def test_bad_checksum_is_refused_and_the_download_kept_aside(server, tmp_path):
     out = tmp_path / "json.tar.gz"
     wrong = "0" * 64
-    with pytest.raises(SystemExit, match=f"SHA-256 {SHA256}, not the expected {wrong}"):
+    with pytest.raises(SystemExit, match=f"sha256 {SHA256}, not the expected {wrong}"):
         fetch(server, out, sha256=wrong)
     assert not out.exists() and not (tmp_path / "json.tar.gz.part").exists()
     assert (tmp_path / "json.tar.gz.bad").read_bytes() == ARCHIVE
@@ -146,3 +147,11 @@ def test_an_existing_archive_with_another_checksum_is_left_alone(server, tmp_pat
     with pytest.raises(SystemExit, match="already exists"):
         fetch(server, out)
     assert out.read_bytes() == b"someone else's file" and server.requests == []
+
+
+def test_the_default_check_is_the_files_git_blob_id(tmp_path):
+    path = tmp_path / "archive.tar.gz"
+    path.write_bytes(ARCHIVE)
+    git = subprocess.run(["git", "hash-object", str(path)], capture_output=True, text=True)
+    assert checksum_of(path, "git-blob") == git.stdout.strip()
+    assert checksum_of(path) == SHA256

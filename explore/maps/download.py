@@ -7,10 +7,15 @@ The archive comes from HouseExpo's public repository (:data:`HOUSEEXPO_ARCHIVE_U
 
 The download streams into ``<out>.part`` beside the target, with a progress bar; a rerun after an
 interruption resumes it (an HTTP ``Range`` request for the missing tail; a server that ignores the
-range sends the whole file again). The finished file is checked against ``--sha256`` and only
-then renamed to ``<out>`` (an atomic rename on one file system), so ``<out>`` never holds a
-partial or unverified archive; a file whose checksum differs is moved aside to ``<out>.bad`` and
-the command fails naming both checksums. ``--url`` and ``--sha256`` serve mirrors.
+range sends the whole file again). The finished file is checked against its expected checksum
+and only then renamed to ``<out>`` (an atomic rename on one file system), so ``<out>`` never
+holds a partial or unverified archive; a file whose checksum differs is moved aside to
+``<out>.bad`` and the command fails naming both checksums.
+
+The default check is the archive's git blob id in HouseExpo's repository
+(:data:`HOUSEEXPO_BLOB`: SHA-1 of ``b"blob <size>\\0"`` and the content, what ``git hash-object``
+prints), so the official file verifies by the repository's own content address. ``--url`` with
+``--sha256`` serves mirrors.
 """
 
 import argparse
@@ -33,8 +38,8 @@ HOUSEEXPO_ARCHIVE_URL = (
 """HouseExpo's ``json.tar.gz`` in its public GitHub repository (``HouseExpo/json.tar.gz`` at
 the latest commit of ``master``)."""
 
-HOUSEEXPO_SHA256 = "b7b2bc5ccb148c0cb617eaedcecd78b274102451deac319a584c25cb3144e56a"
-"""SHA-256 of the ``json.tar.gz`` the shipped id lists and tests were made with."""
+HOUSEEXPO_BLOB = "594e09629b7d738f4000bd7e42fffb8c5ef975f9"
+"""The git blob id of ``HouseExpo/json.tar.gz`` at that commit (``git ls-tree`` of it)."""
 
 DEFAULT_PATH = Path("data/houseexpo/json.tar.gz")
 """Where ``configs/env/houseexpo.yaml`` looks when ``$EXPLORE_HOUSEEXPO`` is not set."""
@@ -43,13 +48,22 @@ _CHUNK_BYTES = 1 << 20
 _TIMEOUT_S = 60
 
 
+#: checksum kinds: ``sha256`` of the content, or ``git-blob`` (``git hash-object``'s id)
+CHECKSUMS = ("sha256", "git-blob")
+
+
 class ChecksumError(ValueError):
-    """A downloaded file whose SHA-256 is not the expected one."""
+    """A downloaded file whose checksum is not the expected one."""
 
 
-def sha256_of(path: Path) -> str:
-    """Hex SHA-256 of the file at ``path``."""
-    digest = hashlib.sha256()
+def checksum_of(path: Path, kind: str = "sha256") -> str:
+    """Hex checksum of the file at ``path``: its SHA-256, or its git blob id (SHA-1 over
+    ``b"blob <size>\\0"`` and the content)."""
+    if kind == "sha256":
+        digest = hashlib.sha256()
+    else:
+        digest = hashlib.sha1(usedforsecurity=False)
+        digest.update(f"blob {path.stat().st_size}\0".encode())
     with path.open("rb") as file:
         for chunk in iter(lambda: file.read(_CHUNK_BYTES), b""):
             digest.update(chunk)
@@ -98,37 +112,37 @@ def _fetch(url: str, part: Path) -> None:
                 raise http.client.IncompleteRead(b"", total - progress.n)
 
 
-def download(url: str, out: Path, sha256: str) -> Path:
+def download(url: str, out: Path, expected: str, kind: str = "sha256") -> Path:
     """Download ``url`` to ``out`` through ``<out>.part`` (resumed if present), verify its
-    SHA-256 and rename it to ``out``.
+    checksum (``kind`` of :data:`CHECKSUMS`, hex ``expected``) and rename it to ``out``.
 
     Returns:
         ``out``.
 
     Raises:
-        ChecksumError: the download's checksum is not ``sha256`` (it is kept at
+        ChecksumError: the download's checksum is not ``expected`` (it is kept at
             ``<out>.bad``), or ``out`` already exists with another checksum.
         OSError, http.client.HTTPException: the server could not be reached or the
             connection broke; ``<out>.part`` keeps what arrived and a rerun resumes.
     """
-    sha256 = sha256.lower()
+    expected = expected.lower()
     if out.exists():
-        found = sha256_of(out)
-        if found != sha256:
+        found = checksum_of(out, kind)
+        if found != expected:
             raise ChecksumError(
-                f"{out} already exists with SHA-256 {found}, not {sha256}: remove it to "
-                f"download again, or pass --sha256 {found} to accept it"
+                f"{out} already exists with {kind} {found}, not {expected}: remove it to "
+                f"download again"
             )
         return out
     out.parent.mkdir(parents=True, exist_ok=True)
     part = out.with_name(out.name + ".part")
     _fetch(url, part)
-    found = sha256_of(part)
-    if found != sha256:
+    found = checksum_of(part, kind)
+    if found != expected:
         bad = out.with_name(out.name + ".bad")
         os.replace(part, bad)
         raise ChecksumError(
-            f"the download from {url} has SHA-256 {found}, not the expected {sha256}; "
+            f"the download from {url} has {kind} {found}, not the expected {expected}; "
             f"kept it at {bad}, nothing written to {out}"
         )
     os.replace(part, out)
@@ -147,7 +161,9 @@ def _where_it_is_read(out: Path) -> str:
 def main(argv: list[str] | None = None) -> Path:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0].strip("`"))
     parser.add_argument("--url", default=HOUSEEXPO_ARCHIVE_URL, help="archive URL (a mirror)")
-    parser.add_argument("--sha256", default=HOUSEEXPO_SHA256, help="expected SHA-256, hex")
+    parser.add_argument(
+        "--sha256", default=None, help="expected SHA-256, hex (default: check the git blob id)"
+    )
     parser.add_argument(
         "--out",
         type=Path,
@@ -157,12 +173,15 @@ def main(argv: list[str] | None = None) -> Path:
     args = parser.parse_args(argv)
     out = args.out or default_out()
     try:
-        download(args.url, out, args.sha256)
+        if args.sha256 is None:
+            download(args.url, out, HOUSEEXPO_BLOB, "git-blob")
+        else:
+            download(args.url, out, args.sha256)
     except ChecksumError as error:
         sys.exit(f"error: {error}")
     except (OSError, http.client.HTTPException) as error:  # URLError is an OSError
         sys.exit(f"error: the download from {args.url} failed ({error!r}); rerun to resume")
-    print(f"HouseExpo maps at {out} (SHA-256 verified); {_where_it_is_read(out)}")
+    print(f"HouseExpo maps at {out} (checksum verified); {_where_it_is_read(out)}")
     return out
 
 
