@@ -64,6 +64,7 @@ def test_every_example_is_checked_by_one_test_below():
         "FrontierFieldTransform(",
         "load_policy",
         "MapSet.from_grids(",
+        "SB3VecEnv(envs)",
     ]
     assert [sum(m in code for m in markers) for code in EXAMPLES] == [1] * len(EXAMPLES)
 
@@ -88,6 +89,14 @@ def test_shipped_policy_example_prints_each_rows_final_coverage():
     coverage = final_coverage(namespace)
     assert printed_numbers(printed) == pytest.approx(coverage.tolist(), abs=5e-5)
     assert namespace["rollout"].shape == (2, 50)
+
+
+@pytest.mark.slow
+def test_stable_baselines3_example_trains_on_the_vector_env():
+    printed, namespace = run_example("SB3VecEnv(envs)")
+    claimed = example("SB3VecEnv(envs)").strip().splitlines()[-1].split("# ")[1]
+    assert printed.strip() == claimed
+    assert namespace["model"].num_timesteps >= 2048
 
 
 def test_own_maps_example_explores_the_png_plan(tmp_path, monkeypatch):

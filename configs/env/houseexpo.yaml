@@ -1,6 +1,6 @@
 # The training env on HouseExpo's train split (never the test split).
-# The maps are not shipped: download HouseExpo's json.tar.gz (README, "Maps") and put it at
-# data/houseexpo/json.tar.gz, or export EXPLORE_HOUSEEXPO=/path/to/json.tar.gz.
+# The maps are not shipped: `python -m explore.maps.download` puts json.tar.gz at
+# data/houseexpo/json.tar.gz (or $EXPLORE_HOUSEEXPO).
 # Id lists are shipped with explore (explore/maps/ids/): pass a list's name or any id file.
 source: houseexpo
 houseexpo_path: ${oc.env:EXPLORE_HOUSEEXPO,data/houseexpo/json.tar.gz}
