@@ -2,7 +2,7 @@
 
     python train.py                                  # procedural maps, CPU
     python train.py env=houseexpo total_frames=2_000_000
-    python train.py env.global_map.enabled=false env.apf.enabled=true   # the reference paper's + APF variant
+    python train.py env.global_map.enabled=false env.apf.enabled=true   # + APF reward
     python train.py resume=outputs/.../checkpoints/last.pt     # continue a run as it was
     python train.py --config-name hinted init_from=dqn_houseexpo   # fine-tune a policy
 
