@@ -32,6 +32,7 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from explore.agents.qnet import QNetSettings
 from explore.baselines import PLANNERS
 from explore.maps import SOURCES
 from explore.maps.houseexpo import GET_HOUSEEXPO, ID_LISTS, read_ids
@@ -101,6 +102,15 @@ def one_of(default: str, choices: Any) -> Any:
 
 
 # ------------------------------------------------------------------------------ env group
+def settings_fields(settings: type) -> list[tuple[str, Any, Any]]:
+    """``make_dataclass`` fields of a settings dataclass, with its defaults (the settings check
+    their own ranges)."""
+    return [
+        (f.name, f.type, field(default=f.default, default_factory=f.default_factory))
+        for f in fields(settings)
+    ]
+
+
 ENABLED_BY_DEFAULT = ("global_map",)
 """The transforms of :data:`~explore.transforms.TRANSFORMS` the default env has: the
 reference paper's global observation."""
@@ -109,7 +119,7 @@ reference paper's global observation."""
 def transform_node(entry: Entry) -> type:
     """The ``env.<name>`` config node of a registered transform: ``enabled`` and the fields of
     its settings dataclass, with their defaults (the settings check their own ranges)."""
-    settings = [(f.name, f.type, field(default=f.default)) for f in fields(entry.settings)]
+    settings = settings_fields(entry.settings)
     enabled = ("enabled", bool, field(default=entry.name in ENABLED_BY_DEFAULT))
     name = "".join(part.capitalize() for part in entry.name.split("_")) + "Config"
     doc = f"``env.{entry.name}``: {entry.settings.__doc__.splitlines()[0]}"
@@ -118,7 +128,7 @@ def transform_node(entry: Entry) -> type:
 
 SimConfig = make_dataclass(
     "SimConfig",
-    [(f.name, f.type, field(default=f.default)) for f in fields(SimParams)],
+    settings_fields(SimParams),
     namespace={"__doc__": "``explore.sim.SimParams`` as settings (it checks its own ranges)."},
 )
 
@@ -191,22 +201,15 @@ them): the stacked frames, and of each transform that adds an image its switch a
 settings its dataclass marks observed (:func:`explore.transforms.common.observed`)."""
 
 
-@dataclass
-class ModelConfig:
-    """``configs/model/``: the Q-network (``explore/agents/qnet.py``)."""
-
-    channels: list[int] = ranged(low=1, default_factory=lambda: [16, 32, 32])
-    """output channels of each conv layer"""
-    kernels: list[int] = ranged(low=1, default_factory=lambda: [4, 4, 3])
-    """kernel side of each conv layer: the first, 4x4 at stride 4, sees non-overlapping
-    patches (configs/model/qnet_nature.yaml: Nature DQN's [8, 4, 3])"""
-    strides: list[int] = ranged(low=1, default_factory=lambda: [4, 2, 1])
-    """stride of each conv layer"""
-    hidden: int = ranged(256, 1)
-    """width of the fully connected layer"""
-    dueling: bool = False
-    action_mask: bool = False
-    """never pick a forward move the belief shows would collide (env action_mask)"""
+ModelConfig = make_dataclass(
+    "ModelConfig",
+    [*settings_fields(QNetSettings), ("action_mask", bool, field(default=False))],
+    namespace={
+        "__doc__": "``configs/model/``: the Q-network's shape (``explore.agents.qnet."
+        "QNetSettings``) and ``action_mask``: never pick a forward move the belief shows "
+        "would collide (the env's ``action_mask``)."
+    },
+)
 
 
 @dataclass
@@ -552,6 +555,9 @@ def train_config_problems(cfg: DictConfig) -> list[str]:
     """Every impossible value of a ``configs/train.yaml`` config, one message each (the files
     it names, ``resume`` and ``init_from``, are checked by :mod:`explore.training.checks`)."""
     problems = range_problems(cfg, TrainConfig) + _env_problems(cfg.env)
+    model = OmegaConf.to_container(cfg.model, resolve=True)
+    model.pop("action_mask")
+    problems += _built_problems({"model": lambda: QNetSettings(**model)})
     if cfg.env.source == "houseexpo":
         ids = ("env.id_file", "env.eval_id_file")
         problems += _houseexpo_problems(cfg, ids) + _test_split_problems(cfg, ids)

@@ -64,7 +64,7 @@ def test_a_misspelt_key_or_a_wrong_type_fails_at_compose_time(override):
         ("optim.lr_end=0", "optim.lr_end=0.0 must be > 0"),
         ("buffer.alpha=2", "buffer.alpha=2.0 must be in [0, 1]"),
         ("loss.gamma=0", "loss.gamma=0.0 must be in (0, 1]"),
-        ("model.channels=[16,0,32]", "model.channels=[16, 0, 32] must be >= 1"),
+        ("model.channels=[16,0,32]", "model: channels=[16, 0, 32] must be three values >= 1"),
         ("eval.steps=40", "eval.steps=40 must be >= 200"),
         ("env.apf.lambda_=-1", "env.apf: lambda_ must be >= 0, got -1.0"),
         ("collector.backend=carrier_pigeon", "collector.backend='carrier_pigeon' must be one of"),

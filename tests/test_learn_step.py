@@ -17,10 +17,11 @@ from explore.agents.dqn import (
     make_loss,
     make_optimizer,
 )
-from explore.agents.qnet import QNetwork
+from explore.agents.qnet import QNetSettings, QNetwork
 from explore.contract import OBSERVATION_KEY, PLANNER_ACTION_KEY
 
 SHAPE = (2, 36, 36)  # one stacked frame and one global channel, the smallest the trunk takes
+TINY = QNetSettings(channels=[4, 4, 4], hidden=16)
 NUM = 48
 LOSS = OmegaConf.create(
     {"loss_function": "l2", "gamma": 0.9, "target_update": "hard", "hard_update_interval": 1}
@@ -58,10 +59,7 @@ def q_actor(net: QNetwork) -> QValueActor:
 
 def test_learn_step_writes_the_absolute_double_dqn_td_error_as_priority():
     torch.manual_seed(0)
-    online, other = (
-        QNetwork(in_channels=SHAPE[0], channels=(4, 4, 4), hidden=16, input_size=SHAPE[-1])
-        for _ in range(2)
-    )
+    online, other = (QNetwork(SHAPE[0], settings=TINY, input_size=SHAPE[-1]) for _ in range(2))
     loss, _ = make_loss(LOSS, q_actor(online))
     # a target network other than the online one, so that Double DQN's split shows
     loss.target_value_network_params.data.update_(TensorDict.from_module(q_actor(other)).data)
@@ -109,7 +107,7 @@ def test_learn_step_writes_the_absolute_double_dqn_td_error_as_priority():
 
 def test_the_margin_loss_reads_the_online_values_of_dqn_loss_own_pass():
     torch.manual_seed(0)
-    net = QNetwork(in_channels=SHAPE[0], channels=(4, 4, 4), hidden=16, input_size=SHAPE[-1])
+    net = QNetwork(SHAPE[0], settings=TINY, input_size=SHAPE[-1])
     loss, _ = make_loss(LOSS, q_actor(net))
     data = transitions(torch.Generator().manual_seed(2))
     data.set(PLANNER_ACTION_KEY, torch.randint(0, 3, (NUM,)))

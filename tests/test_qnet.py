@@ -7,12 +7,14 @@ import torch
 import torch.nn.functional as F
 from hydra import compose, initialize_config_dir
 
-from explore.agents.qnet import QNetwork
+from explore.agents.dqn import qnet_settings
+from explore.agents.qnet import QNetSettings, QNetwork
 from explore.config import validate_train_config  # also registers the train schema
 from explore.contract import OCCUPIED
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = ROOT / "explore" / "policies" / "dqn_houseexpo.pt"
+SHAPE = ("channels", "kernels", "strides", "hidden")
 
 
 def plain_q_values(net: QNetwork, observation: torch.Tensor) -> torch.Tensor:
@@ -30,7 +32,7 @@ def observations(channels: int, batch: int = 32) -> torch.Tensor:
 
 def test_folded_scale_is_exact_in_values_and_gradients():
     torch.manual_seed(0)
-    net = QNetwork(5, channels=(16, 32, 32), hidden=64)
+    net = QNetwork(5, settings=QNetSettings(hidden=64))
     obs = observations(5)
     unfolded = net.advantage(
         net.trunk(obs.contiguous(memory_format=torch.channels_last).float() / OCCUPIED)
@@ -46,13 +48,7 @@ def test_folded_scale_is_exact_in_values_and_gradients():
 def test_shipped_policy_loads_and_gives_the_plain_networks_q_values():
     state = torch.load(SHIPPED, weights_only=False)
     model = state["config"]["model"]
-    net = QNetwork(
-        7,
-        channels=tuple(model["channels"]),
-        kernels=tuple(model["kernels"]),
-        strides=tuple(model["strides"]),
-        hidden=model["hidden"],
-    )
+    net = QNetwork(7, settings=QNetSettings(**{k: model[k] for k in SHAPE}))
     prefix = "module.0.module."  # the QValueActor's TensorDictModule around the network
     net.load_state_dict({k.removeprefix(prefix): v for k, v in state["q_network"].items()})
     assert net.trunk[0].weight.is_contiguous(memory_format=torch.channels_last)
@@ -64,7 +60,7 @@ def test_shipped_policy_loads_and_gives_the_plain_networks_q_values():
 
 def test_a_channels_last_input_gives_the_same_q_values_as_an_nchw_one():
     torch.manual_seed(0)
-    net = QNetwork(7, channels=(16, 32, 32), hidden=64)
+    net = QNetwork(7, settings=QNetSettings(hidden=64))
     obs = observations(7)
     with torch.no_grad():
         assert torch.equal(net(obs.contiguous(memory_format=torch.channels_last)), net(obs))
@@ -78,16 +74,23 @@ def test_model_configs_build_their_first_convolution(group, first):
     with initialize_config_dir(config_dir=str(ROOT / "configs"), version_base="1.3"):
         cfg = compose(config_name="train", overrides=[f"model={group}"])
     validate_train_config(cfg)
-    net = QNetwork(
-        5,
-        channels=tuple(cfg.model.channels),
-        kernels=tuple(cfg.model.kernels),
-        strides=tuple(cfg.model.strides),
-        hidden=cfg.model.hidden,
-    )
+    net = QNetwork(5, settings=qnet_settings(cfg.model))
     channels, side = first
     assert net.trunk[0].weight.shape == (channels, 5, side, side)
     assert net.trunk[0].stride == (4, 4)
     obs = observations(5)
     with torch.no_grad():
         torch.testing.assert_close(net(obs), plain_q_values(net, obs), rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize(
+    ("values", "named"),
+    [
+        ({"channels": [16, 0, 32]}, "channels"),
+        ({"kernels": [4, 4]}, "kernels"),
+        ({"hidden": 0}, "hidden"),
+    ],
+)
+def test_impossible_shapes_are_refused_naming_the_setting(values, named):
+    with pytest.raises(ValueError, match=named):
+        QNetSettings(**values)

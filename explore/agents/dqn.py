@@ -8,9 +8,10 @@ the prioritized replay buffer (``buffer``), the collector (``collector``), the o
 
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
+from dataclasses import fields
 
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from tensordict.nn import TensorDictModule, TensorDictSequential
 from torchrl.collectors import Collector, MultiSyncCollector
 from torchrl.data import TensorDictPrioritizedReplayBuffer
@@ -19,9 +20,15 @@ from torchrl.envs import EnvBase
 from torchrl.modules import EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, HardUpdate, SoftUpdate
 
-from explore.agents.qnet import QNetwork
+from explore.agents.qnet import QNetSettings, QNetwork
 from explore.agents.replay import CompactTransitions, RowGatherStorage
 from explore.contract import ACTION_MASK_KEY, OBSERVATION_KEY
+
+
+def qnet_settings(cfg: DictConfig) -> QNetSettings:
+    """The :class:`~explore.agents.qnet.QNetSettings` of a ``model`` config group."""
+    values = OmegaConf.to_container(cfg, resolve=True)
+    return QNetSettings(**{f.name: values[f.name] for f in fields(QNetSettings)})
 
 
 def make_q_actor(cfg: DictConfig, env: EnvBase, device: str | torch.device = "cpu") -> QValueActor:
@@ -31,11 +38,7 @@ def make_q_actor(cfg: DictConfig, env: EnvBase, device: str | torch.device = "cp
     channels = env.observation_spec[OBSERVATION_KEY].shape[-3]
     net = QNetwork(
         in_channels=channels,
-        channels=tuple(cfg.channels),
-        kernels=tuple(cfg.kernels),
-        strides=tuple(cfg.strides),
-        hidden=cfg.hidden,
-        dueling=cfg.dueling,
+        settings=qnet_settings(cfg),
         input_size=env.observation_spec[OBSERVATION_KEY].shape[-1],
     )
     return QValueActor(

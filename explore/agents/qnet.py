@@ -1,10 +1,37 @@
 """The Q-network: a small convolutional net over the stacked uint8 observation."""
 
+from dataclasses import dataclass, field
+
 import torch
 import torch.nn.functional as F
 from torch import nn
 
 from explore.contract import OCCUPIED
+
+
+@dataclass
+class QNetSettings:
+    """The Q-network's shape (``configs/model/``): three convolutions and a hidden layer."""
+
+    channels: list[int] = field(default_factory=lambda: [16, 32, 32])
+    """output channels of each convolution"""
+    kernels: list[int] = field(default_factory=lambda: [4, 4, 3])
+    """kernel side of each convolution: the first, 4x4 at stride 4, sees non-overlapping
+    patches (``model=qnet_nature``: Nature DQN's [8, 4, 3])"""
+    strides: list[int] = field(default_factory=lambda: [4, 2, 1])
+    """stride of each convolution"""
+    hidden: int = 256
+    """width of the fully connected layer"""
+    dueling: bool = False
+    """a dueling head ``Q = V + A - mean(A)`` (Wang et al., 2016)"""
+
+    def __post_init__(self) -> None:
+        for name in ("channels", "kernels", "strides"):
+            values = list(getattr(self, name))
+            if len(values) != 3 or min(values) < 1:
+                raise ValueError(f"{name}={values} must be three values >= 1")
+        if self.hidden < 1:
+            raise ValueError(f"hidden={self.hidden} must be >= 1")
 
 
 class QNetwork(nn.Module):
@@ -25,11 +52,7 @@ class QNetwork(nn.Module):
     Args:
         in_channels: channels ``C`` of the observation.
         num_actions: output size.
-        channels: output channels of the three convolutions.
-        kernels: kernel sides of the three convolutions (Nature DQN's 8, 4, 3 by default).
-        strides: their strides (4, 2, 1).
-        hidden: width of the hidden layer.
-        dueling: use a dueling head.
+        settings: its shape (:class:`QNetSettings`; None: the defaults).
         input_size: spatial size of the (square) input.
     """
 
@@ -37,14 +60,13 @@ class QNetwork(nn.Module):
         self,
         in_channels: int = 5,
         num_actions: int = 3,
-        channels: tuple[int, int, int] = (32, 64, 64),
-        kernels: tuple[int, int, int] = (8, 4, 3),
-        strides: tuple[int, int, int] = (4, 2, 1),
-        hidden: int = 512,
-        dueling: bool = False,
+        settings: QNetSettings | None = None,
         input_size: int = 64,
     ) -> None:
         super().__init__()
+        settings = QNetSettings() if settings is None else settings
+        channels, kernels, strides = settings.channels, settings.kernels, settings.strides
+        hidden, dueling = settings.hidden, settings.dueling
         layers = []
         for c_in, c_out, kernel, stride in zip(
             (in_channels, *channels[:-1]), channels, kernels, strides, strict=True
