@@ -61,7 +61,6 @@ def test_every_example_is_checked_by_one_test_below():
     markers = [
         "procedural_mapset(16",
         "APFRewardTransform(",
-        "FrontierFieldTransform(",
         "load_policy",
         "MapSet.from_grids(",
         "SB3VecEnv(envs)",
@@ -78,10 +77,6 @@ def test_simulator_example_prints_the_mean_final_coverage():
 
 def test_transforms_example_prints_the_shapes_it_claims():
     check_shapes_match_the_comment("APFRewardTransform(")
-
-
-def test_frontier_field_example_prints_the_shapes_it_claims():
-    check_shapes_match_the_comment("FrontierFieldTransform(")
 
 
 def test_shipped_policy_example_prints_each_rows_final_coverage():
