@@ -1,0 +1,35 @@
+"""A prior over the unseen house: a small network that predicts the true occupancy of the
+unknown cells of a belief, trained by supervision on simulated (belief, true map) pairs.
+
+* :mod:`~explore.prediction.rollouts` and :mod:`~explore.prediction.dataset`: the pairs, made by
+  ``nearest_frontier`` rollouts with random actions on training houses, cached as uint8 shards;
+* :mod:`~explore.prediction.encoding`: beliefs at the network's coarse resolution;
+* :mod:`~explore.prediction.model`: :class:`MapPredictor`, a small U-Net;
+* :mod:`~explore.prediction.training`: the supervised loop (progress bar, checkpoints, resume);
+* :mod:`~explore.prediction.scoring`: the held-out score against trivial priors;
+* :mod:`~explore.prediction.predict`: :func:`predict_free` for batches of full beliefs;
+* :mod:`~explore.prediction.transform`: :class:`MapPredictionTransform` (``predicted_map``).
+
+``python -m explore.prediction`` runs the stages (``configs/predict_train.yaml``).
+"""
+
+from explore.prediction.model import MapPredictor, PredictorSettings, load_predictor
+from explore.prediction.predict import predict_free, predict_free_pixels
+from explore.prediction.transform import (
+    PREDICTED_MAP_KEY,
+    SHIPPED_WEIGHTS,
+    MapPredictionSettings,
+    MapPredictionTransform,
+)
+
+__all__ = [
+    "PREDICTED_MAP_KEY",
+    "SHIPPED_WEIGHTS",
+    "MapPredictionSettings",
+    "MapPredictionTransform",
+    "MapPredictor",
+    "PredictorSettings",
+    "load_predictor",
+    "predict_free",
+    "predict_free_pixels",
+]

@@ -1,0 +1,216 @@
+"""``MapPredictionTransform``: the map predictor's probability of free, as an image aligned with
+``global_map``.
+
+From ``belief`` the transform computes, for every cell, the probability that it is free: known
+cells are 1 (free) or 0 (occupied), unknown ones the prediction of a
+:class:`~explore.prediction.model.MapPredictor`
+(:func:`~explore.prediction.predict.predict_free`). It writes that map as
+``predicted_map [*B, 1, size, size] float32`` on the geometry of
+:class:`~explore.transforms.GlobalMapTransform` of the same ``size``: the map centred on a square
+canvas of ``size * s`` cells, ``s = ceil(max(H, W) / size)``, each pixel the mean over its
+``s x s`` cells (cells of the canvas outside the map count as occupied, 0).
+
+Refresh (the network dominates the cost):
+
+* ``refresh="always"``: every row is predicted again every ``every_k_steps`` steps;
+* ``refresh="changed"``: a row is predicted again when its network input (the belief's pixel
+  counts) changed since its last prediction, at most every ``every_k_steps`` steps;
+
+between refreshes a row keeps its last image (registered buffers, so ``.to(device)`` and
+``state_dict()`` carry them); a reset predicts the reset rows. ``forward`` (bare tensordicts,
+replay buffers) always predicts. The transform reads ``belief`` only (``pose`` is checked, as by
+every transform over the key contract, but the global alignment does not use it); it never sees
+the true map.
+"""
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from tensordict import TensorDictBase
+from torchrl.data import Bounded, Composite
+
+from explore.contract import BELIEF_KEY, POSE_KEY
+from explore.prediction.encoding import pixel_counts
+from explore.prediction.model import MapPredictor, load_predictor
+from explore.prediction.predict import overlay_known, pixel_probabilities, pixels_to_cells
+from explore.transforms.common import BeliefImageTransform, BeliefPose
+
+PREDICTED_MAP_KEY = "predicted_map"
+"""``[*B, 1, size, size] float32``: probability of free, aligned with ``global_map``."""
+SHIPPED_WEIGHTS = Path(__file__).parent / "houseexpo_predictor.pt"
+"""The predictor trained on HouseExpo's train split (model card beside it)."""
+REFRESH_MODES = ("always", "changed")
+
+
+@dataclass
+class MapPredictionSettings:
+    """Settings of :class:`MapPredictionTransform`.
+
+    Attributes:
+        weights: the predictor's weights file (None: :data:`SHIPPED_WEIGHTS`).
+        size: output side in pixels (the ``global_map`` it aligns with).
+        refresh: ``"always"`` or ``"changed"`` (module docstring).
+        every_k_steps: steps between refreshes of a row (1: every step).
+    """
+
+    weights: str | None = None
+    size: int = 64
+    refresh: str = "always"
+    every_k_steps: int = 1
+
+    def __post_init__(self) -> None:
+        if self.size < 2:
+            raise ValueError(f"MapPredictionSettings.size must be >= 2, got {self.size}")
+        if self.refresh not in REFRESH_MODES:
+            raise ValueError(
+                f"MapPredictionSettings.refresh must be one of {REFRESH_MODES}, "
+                f"got {self.refresh!r}"
+            )
+        if self.every_k_steps < 1:
+            raise ValueError(
+                f"MapPredictionSettings.every_k_steps must be >= 1, got {self.every_k_steps}"
+            )
+
+
+class MapPredictionTransform(BeliefImageTransform):
+    """Write ``predicted_map [*B, 1, size, size] float32`` (see the module docstring).
+
+    Args:
+        settings: :class:`MapPredictionSettings` (default: its defaults).
+        predictor: the network; None loads ``settings.weights``.
+        in_keys: ``(belief_key, pose_key)``.
+        out_key: where the image goes.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from explore.contract import FREE, OCCUPIED, UNKNOWN
+        >>> from explore.prediction import MapPredictionTransform, MapPredictor
+        >>> belief = torch.full((2, 128, 128), UNKNOWN, dtype=torch.uint8)
+        >>> belief[:, 32:96, 32:96] = FREE
+        >>> belief[:, 32:96, 30:32] = OCCUPIED  # a wall of two cells (one pixel) thick
+        >>> pose = torch.tensor([[64.5, 64.5, 0.0], [40.5, 40.5, 1.57]])
+        >>> td = TensorDict({"belief": belief, "pose": pose}, batch_size=[2])
+        >>> transform = MapPredictionTransform(predictor=MapPredictor())
+        >>> image = transform(td)["predicted_map"]
+        >>> image.shape, image.dtype
+        (torch.Size([2, 1, 64, 64]), torch.float32)
+        >>> float(image[0, 0, 32, 32]), float(image[0, 0, 32, 15])  # 2 x 2 cells: free, wall
+        (1.0, 0.0)
+        >>> bool(((image >= 0) & (image <= 1)).all())
+        True
+    """
+
+    def __init__(
+        self,
+        settings: MapPredictionSettings | None = None,
+        predictor: MapPredictor | None = None,
+        in_keys: Sequence = (BELIEF_KEY, POSE_KEY),
+        out_key: str = PREDICTED_MAP_KEY,
+    ) -> None:
+        if len(in_keys) != 2:
+            raise ValueError(f"in_keys must be (belief_key, pose_key), got {in_keys}")
+        super().__init__(in_keys=list(in_keys), out_keys=[out_key])
+        self.settings = settings or MapPredictionSettings()
+        if predictor is None:
+            predictor = _load_weights(self.settings.weights)
+        self.predictor = predictor.eval()
+        self.predictor.requires_grad_(False)
+        self._image_state: torch.Tensor | None  # [N, 1, size, size] float32
+        self._counts: torch.Tensor | None  # [N, 3, h, w] uint8: the input of that image
+        self._age: torch.Tensor | None  # [N] int64 steps since the row's last prediction
+        self._register_state("_image_state", "_counts", "_age")
+
+    def _settings(self) -> dict:
+        s = self.settings
+        return {"size": s.size, "refresh": s.refresh, "every_k_steps": s.every_k_steps}
+
+    # ----------------------------------------------------------------- images
+    def _counts_of(self, belief: torch.Tensor) -> torch.Tensor:
+        predictor = self.predictor
+        return pixel_counts(belief, predictor.settings.cells_per_pixel, predictor.stride)
+
+    def _predict(self, belief: torch.Tensor, counts: torch.Tensor) -> torch.Tensor:
+        """``[N, H, W]`` beliefs and their pixel counts -> ``[N, 1, size, size]`` images."""
+        c = self.predictor.settings.cells_per_pixel
+        pixels = pixel_probabilities(self.predictor, counts)
+        cells = overlay_known(pixels_to_cells(pixels, tuple(belief.shape[-2:]), c), belief)
+        return self._pool(cells)
+
+    def _pool(self, cells: torch.Tensor) -> torch.Tensor:
+        """``[N, H, W]`` cell probabilities -> ``[N, 1, size, size]`` on the global map's
+        canvas (module docstring)."""
+        num, height, width = cells.shape
+        size = self.settings.size
+        scale = -(-max(height, width) // size)
+        side = scale * size
+        top, left = (side - height) // 2, (side - width) // 2
+        canvas = F.pad(cells, (left, side - width - left, top, side - height - top))
+        return F.avg_pool2d(canvas[:, None], scale)
+
+    def _fresh(self, belief: torch.Tensor):
+        counts = self._counts_of(belief)
+        age = torch.zeros(belief.shape[0], dtype=torch.int64, device=belief.device)
+        return self._predict(belief, counts), counts, age
+
+    def _refresh(self, belief: torch.Tensor) -> None:
+        """A step: predict again the rows that are due (module docstring)."""
+        self._age += 1
+        due = self._age >= self.settings.every_k_steps
+        if not bool(due.any()):
+            return
+        counts = self._counts_of(belief)
+        if self.settings.refresh == "changed":
+            due &= (counts != self._counts).flatten(1).any(1)
+        rows = due.nonzero().squeeze(1)
+        if rows.numel():
+            self._image_state[rows] = self._predict(belief[rows], counts[rows])
+            self._counts[rows] = counts[rows]
+            self._age[rows] = 0
+
+    def _image(
+        self,
+        tensordict: TensorDictBase,
+        inputs: BeliefPose,
+        mode: str,
+        rows: torch.Tensor | None = None,
+    ) -> TensorDictBase:
+        """Write the image into ``tensordict``; ``mode`` is ``"stateless"``, ``"reset"`` (of
+        the ``rows``) or ``"step"``."""
+        belief, batch_shape = inputs.belief, inputs.batch_shape
+        if mode == "stateless":
+            image = self._predict(belief, self._counts_of(belief))
+        else:
+            names = ("_image_state", "_counts", "_age")
+            if mode == "reset" or not self._state_fits(belief, "_image_state"):
+                self._reset_state(names, self._fresh, belief, rows)
+            else:
+                self._refresh(belief)
+            image = self._image_state.clone()
+        tensordict.set(self.out_keys[0], image.view(*batch_shape, *image.shape[1:]))
+        return tensordict
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        device = self._belief_device(observation_spec)
+        size = self.settings.size
+        observation_spec[self.out_keys[0]] = Bounded(
+            0.0,
+            1.0,
+            (*observation_spec.shape, 1, size, size),
+            dtype=torch.float32,
+            device=device,
+        )
+        return observation_spec
+
+
+def _load_weights(weights: str | None) -> MapPredictor:
+    path = Path(weights) if weights is not None else SHIPPED_WEIGHTS
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"map predictor weights not found at {path}; train them with "
+            f"`python -m explore.prediction` or pass MapPredictionSettings.weights"
+        )
+    return load_predictor(path)
