@@ -235,8 +235,10 @@ def train(
     settings: TrainSettings,
     run_dir: str | Path,
     progress: bool = True,
+    stop_at: int | None = None,
 ) -> dict:
-    """Train (or resume from ``run_dir/last.pt``) until ``steps`` or ``max_minutes``.
+    """Train (or resume from ``run_dir/last.pt``) until ``steps`` or ``max_minutes``, or
+    until step ``stop_at`` (a checkpointed stop, as an interruption would be).
 
     Returns:
         the final state: ``model`` (the last weights), ``step``, ``elapsed_s``, ``best_val``
@@ -257,7 +259,8 @@ def train(
     started, last_save = time.monotonic(), time.monotonic()
     elapsed_before, running = state["elapsed_s"], []
     bar = tqdm(total=settings.steps, initial=state["step"], desc="train", disable=not progress)
-    while state["step"] < settings.steps:
+    last_step = settings.steps if stop_at is None else min(stop_at, settings.steps)
+    while state["step"] < last_step:
         if elapsed_before + time.monotonic() - started > settings.max_minutes * 60:
             break
         counts, target = sample_batch(train_pairs, settings, generator)
