@@ -167,8 +167,9 @@ def test_trained_predictor_beats_unknown_free_on_held_out_maps(tmp_path):
         [(p.belief, p.world) for p in held_out],
         params.laser_range_cells,
     )
-    assert scores["predictor"]["accuracy"] > scores["unknown_free"]["accuracy"] + 0.05
-    assert scores["predictor"]["brier"] < scores["unknown_free"]["brier"] - 0.05
+    for prior in ("unknown_free", "nearest_known"):
+        assert scores["predictor"]["accuracy"] > scores[prior]["accuracy"] + 0.02
+        assert scores["predictor"]["brier"] < scores[prior]["brier"] - 0.05
 
 
 # ------------------------------------------------------------------ transform

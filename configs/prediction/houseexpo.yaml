@@ -6,7 +6,7 @@ houses:
   houseexpo_path: ${oc.env:EXPLORE_HOUSEEXPO,data/houseexpo/json.tar.gz}
   train_id_file: map_id_train
   val_id_file: small_medium_train_200
-  num_train_houses: 4000    # a random 4,000 of the 24,390 train-split ids (seed below)
+  num_train_houses: 4000    # a random 4,000 of the train-split ids less the validation list (seed below)
   max_side_cells: 320
   seed: 0
 rollout:
@@ -27,10 +27,11 @@ model:
   cells_per_pixel: 4
   widths: [8, 16, 32, 64]
 train:
-  steps: 40000
-  max_minutes: 120
+  steps: 5000
+  max_minutes: 65
   batch_size: 32
   crop_px: 48
   lr: 0.002
   eval_interval: 500
+  val_pairs: 400
   checkpoint_minutes: 3

@@ -54,7 +54,9 @@ class MapPredictor(nn.Module):
     """U-Net: ``[B, 4, h, w]`` features -> ``[B, 1, h, w]`` logits of "free" (module docstring).
 
     Each level is two 3x3 conv-BN-ReLU; the encoder max-pools 2x2 between levels, the decoder
-    upsamples with a 2x2 transposed conv and concatenates the skip connection.
+    upsamples with a 2x2 transposed conv and concatenates the skip connection. Weights are kept
+    channels-last, and inputs should be too (``features.contiguous(memory_format=
+    torch.channels_last)``).
     """
 
     def __init__(self, settings: PredictorSettings | None = None) -> None:
@@ -72,6 +74,7 @@ class MapPredictor(nn.Module):
             self.up.append(nn.ConvTranspose2d(coarse, fine, 2, stride=2))
             self.merge.append(_double_conv(2 * fine, fine))
         self.head = nn.Conv2d(widths[0], 1, 1)
+        self.to(memory_format=torch.channels_last)  # about twice as fast on CPU
 
     @property
     def stride(self) -> int:

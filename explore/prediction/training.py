@@ -44,6 +44,7 @@ class TrainSettings:
         far_weight: loss weight of unknown pixels beyond the laser's reach of every frontier.
         reach_px: the laser's reach in pixels (2 m / 0.25 m = 8 at the ``houseexpo`` preset).
         eval_interval: steps between validation losses.
+        val_pairs: validation pairs the loss is computed on (evenly spaced over the set).
         checkpoint_minutes: minutes between checkpoints.
         seed: the initial weights and the sampling generator.
     """
@@ -57,11 +58,12 @@ class TrainSettings:
     far_weight: float = 0.1
     reach_px: int = 8
     eval_interval: int = 500
+    val_pairs: int = 400
     checkpoint_minutes: float = 3.0
     seed: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("steps", "batch_size", "crop_px", "eval_interval", "reach_px"):
+        for name in ("steps", "batch_size", "crop_px", "eval_interval", "reach_px", "val_pairs"):
             if getattr(self, name) < 1:
                 raise ValueError(f"TrainSettings.{name} must be >= 1, got {getattr(self, name)}")
         for name in ("max_minutes", "lr", "checkpoint_minutes"):
@@ -194,7 +196,7 @@ class Checkpoint:
 
 def _initial_state(model_settings: PredictorSettings, settings: TrainSettings) -> dict:
     torch.manual_seed(settings.seed)
-    model = MapPredictor(model_settings).to(memory_format=torch.channels_last)
+    model = MapPredictor(model_settings)
     optimiser = torch.optim.AdamW(
         model.parameters(), lr=settings.lr, weight_decay=settings.weight_decay
     )
@@ -255,6 +257,7 @@ def train(
             )
         state = _restore(state, saved)
     model, optimiser, generator = state["model"], state["optimiser"], state["generator"]
+    val_pairs = _evenly_spaced(val_pairs, settings.val_pairs)
     model.train()
     started, last_save = time.monotonic(), time.monotonic()
     elapsed_before, running = state["elapsed_s"], []
@@ -285,6 +288,15 @@ def train(
     checkpoint.save(checkpoint.last, _checkpoint_state(state, settings))
     (checkpoint.run_dir / "log.json").write_text(json.dumps(state["log"], indent=1))
     return state
+
+
+def _evenly_spaced(pairs: CoarsePairs, count: int) -> CoarsePairs:
+    """``count`` pairs evenly spaced over ``pairs`` (all of them when there are fewer)."""
+    total = pairs.counts.shape[0]
+    if total <= count:
+        return pairs
+    index = torch.linspace(0, total - 1, count).round().long()
+    return CoarsePairs(pairs.counts[index], pairs.target[index])
 
 
 def _evaluate(state, val_pairs, settings, running, checkpoint) -> None:
