@@ -1,10 +1,11 @@
 """Per-step cost of :class:`~explore.prediction.transform.MapPredictionTransform` beside the
 base env and the frontier field, at one batch size (random actions, procedural maps)::
 
-    python -m explore.prediction.step_cost [--batch 256] [--steps 8] [--weights PATH]
+    python -m explore.prediction.step_cost [--batch 256] [--steps 4] [--every 10] [--weights PATH]
 
-Prints one line per configuration: the median seconds of ``env.step`` over ``--steps`` steps
-(after two warm-up steps) and the transform's share (that minus the base env's). Without
+Prints one line per configuration: the mean seconds of ``env.step`` over ``--steps`` steps
+after two warm-up steps (``--every`` steps for the refresh every ``--every`` steps, so that it
+counts one refresh) and the transform's share (that minus the base env's). Without
 ``--weights`` (and without shipped weights) the network is freshly initialised: the cost is
 the same.
 """
@@ -29,8 +30,8 @@ from explore.sim.frontier import update_radius_for
 from explore.transforms import FrontierFieldTransform
 
 
-def median_step_s(env, steps: int, warmup: int = 2) -> float:
-    """Median seconds of one ``env.step`` with random actions."""
+def mean_step_s(env, steps: int, warmup: int = 2) -> float:
+    """Mean seconds of one ``env.step`` with random actions, after ``warmup`` steps."""
     generator = torch.Generator().manual_seed(0)
     td = env.reset()
     times = []
@@ -39,13 +40,14 @@ def median_step_s(env, steps: int, warmup: int = 2) -> float:
         start = time.perf_counter()
         td = env.step(td)["next"]
         times.append(time.perf_counter() - start)
-    return statistics.median(times[warmup:])
+    return statistics.fmean(times[warmup:])
 
 
 def main(argv: list[str] | None = None) -> dict[str, float]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--batch", type=int, default=256)
-    parser.add_argument("--steps", type=int, default=8)
+    parser.add_argument("--steps", type=int, default=4)
+    parser.add_argument("--every", type=int, default=10)
     parser.add_argument("--weights", default=None)
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args(argv)
@@ -65,14 +67,15 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
         "+ frontier field": field,
         "+ prediction, every step": MapPredictionSettings(),
         "+ prediction, changed rows": MapPredictionSettings(refresh="changed"),
-        "+ prediction, every 10 steps": MapPredictionSettings(every_k_steps=10),
+        f"+ prediction, every {args.every} steps": MapPredictionSettings(every_k_steps=args.every),
     }
     results = {}
     for name, setting in configurations.items():
         transform = setting
         if isinstance(setting, MapPredictionSettings):
             transform = MapPredictionTransform(setting, predictor)
-        results[name] = median_step_s(env_with(transform), args.steps)
+        steps = args.every if name.endswith(f"every {args.every} steps") else args.steps
+        results[name] = mean_step_s(env_with(transform), steps)
         extra = results[name] - results["base env"]
         print(f"B={args.batch} {name}: {results[name] * 1e3:.1f} ms/step (+{extra * 1e3:.1f})")
     return results
