@@ -2,9 +2,12 @@
 
 import doctest
 import importlib
+from pathlib import Path
 
 import pytest
 import torch
+from hydra import compose, initialize_config_dir
+from omegaconf.errors import ConfigKeyError
 from tensordict import TensorDict
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs, step_mdp
@@ -19,11 +22,13 @@ from explore.prediction import (
     PredictorSettings,
     predict_free,
 )
+from explore.prediction.__main__ import config_of
 from explore.prediction.dataset import CoarsePairs
 from explore.prediction.encoding import pixel_counts, target_free
 from explore.prediction.houses import HouseSettings, split_ids
 from explore.prediction.rollouts import RolloutSettings, rollout_pairs
 from explore.prediction.scoring import PRIORS, ScoreSums, score, scored_cells
+from explore.prediction.stages import PredictionConfig
 from explore.prediction.training import TrainSettings, train, validation_loss
 from explore.sim import SimParams
 
@@ -274,3 +279,31 @@ def test_transform_settings_refuse_impossible_values():
         MapPredictionSettings(refresh="sometimes")
     with pytest.raises(ValueError, match="every_k_steps"):
         MapPredictionSettings(every_k_steps=0)
+
+
+# ------------------------------------------------------------------- configs
+@pytest.mark.parametrize("option", ["procedural", "houseexpo"])
+def test_config_group_options_compose_into_a_typed_config(option):
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
+        cfg = compose(config_name="predict_train", overrides=[f"prediction={option}"])
+    config = config_of(cfg)
+    assert isinstance(config, PredictionConfig) and config.name == option
+    assert isinstance(config.train, TrainSettings) and config.houses.source == option
+
+
+def test_config_refuses_a_misspelt_key():
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
+        cfg = compose(config_name="predict_train", overrides=["+prediction.train.stepz=3"])
+    with pytest.raises(ConfigKeyError, match="stepz"):
+        config_of(cfg)
+
+
+def test_shipped_weights_load_into_the_default_transform(pairs):
+    transform = MapPredictionTransform()
+    assert transform.predictor.num_parameters() <= 2_000_000
+    belief = pairs[0].belief[:1]
+    td = TensorDict({"belief": belief, "pose": torch.zeros(1, 3)}, batch_size=[1])
+    image = transform(td)["predicted_map"]
+    assert image.shape == (1, 1, 64, 64) and ((image >= 0) & (image <= 1)).all()
