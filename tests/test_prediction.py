@@ -121,9 +121,10 @@ def test_training_ids_leave_out_the_validation_houses():
 
 
 # ------------------------------------------------------------------- network
-def test_predict_free_has_the_belief_shape_and_keeps_known_cells(pairs):
+@pytest.mark.parametrize("norm", ["batch", "group"])
+def test_predict_free_has_the_belief_shape_and_keeps_known_cells(pairs, norm):
     belief = pairs[0].belief[:, :70, :90].contiguous()
-    model = MapPredictor(PredictorSettings(widths=[4, 8, 16]))
+    model = MapPredictor(PredictorSettings(widths=[4, 8, 16], norm=norm))
     probability = predict_free(model, belief)
     assert probability.shape == belief.shape and probability.dtype == torch.float32
     assert ((probability >= 0) & (probability <= 1)).all()
@@ -272,6 +273,13 @@ def test_transform_on_a_bare_tensordict_matches_predict_free(pairs):
     cells = predict_free(transform.predictor, belief)
     expected = cells.view(2, 32, 4, 32, 4).mean((2, 4))[:, None]
     torch.testing.assert_close(image, expected)
+
+
+def test_predictor_settings_refuse_impossible_values():
+    with pytest.raises(ValueError, match="norm"):
+        PredictorSettings(norm="layer")
+    with pytest.raises(ValueError, match="cells_per_pixel"):
+        PredictorSettings(cells_per_pixel=16)
 
 
 def test_transform_settings_refuse_impossible_values():

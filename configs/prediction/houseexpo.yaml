@@ -26,6 +26,7 @@ val_rollout:
 model:
   cells_per_pixel: 4
   widths: [8, 16, 32, 64]
+  norm: batch
 train:
   steps: 5000
   max_minutes: 65

@@ -13,6 +13,8 @@ from torch import nn
 
 from explore.prediction.encoding import NUM_FEATURES
 
+NORMS = ("batch", "group")
+
 
 @dataclass
 class PredictorSettings:
@@ -22,10 +24,13 @@ class PredictorSettings:
         cells_per_pixel: belief cells per side of one input pixel (4 = 0.25 m at 16 cells/m).
         widths: channels of each U-Net level, finest first; the net halves the resolution
             ``len(widths) - 1`` times.
+        norm: ``"batch"`` (BatchNorm) or ``"group"`` (GroupNorm of 4 channels a group, the
+            same in training and inference whatever the batch).
     """
 
     cells_per_pixel: int = 4
     widths: list[int] = field(default_factory=lambda: [16, 32, 64, 128])
+    norm: str = "batch"
 
     def __post_init__(self) -> None:
         if not 1 <= self.cells_per_pixel <= 15:
@@ -37,15 +42,23 @@ class PredictorSettings:
                 f"PredictorSettings.widths must be a non-empty list of positive ints, "
                 f"got {self.widths}"
             )
+        if self.norm not in NORMS:
+            raise ValueError(f"PredictorSettings.norm must be one of {NORMS}, got {self.norm!r}")
 
 
-def _double_conv(in_channels: int, out_channels: int) -> nn.Sequential:
+def _norm(channels: int, norm: str) -> nn.Module:
+    if norm == "batch":
+        return nn.BatchNorm2d(channels)
+    return nn.GroupNorm(max(1, channels // 4), channels)
+
+
+def _double_conv(in_channels: int, out_channels: int, norm: str) -> nn.Sequential:
     return nn.Sequential(
         nn.Conv2d(in_channels, out_channels, 3, padding=1, bias=False),
-        nn.BatchNorm2d(out_channels),
+        _norm(out_channels, norm),
         nn.ReLU(inplace=True),
         nn.Conv2d(out_channels, out_channels, 3, padding=1, bias=False),
-        nn.BatchNorm2d(out_channels),
+        _norm(out_channels, norm),
         nn.ReLU(inplace=True),
     )
 
@@ -53,7 +66,7 @@ def _double_conv(in_channels: int, out_channels: int) -> nn.Sequential:
 class MapPredictor(nn.Module):
     """U-Net: ``[B, 4, h, w]`` features -> ``[B, 1, h, w]`` logits of "free" (module docstring).
 
-    Each level is two 3x3 conv-BN-ReLU; the encoder max-pools 2x2 between levels, the decoder
+    Each level is two 3x3 conv-norm-ReLU; the encoder max-pools 2x2 between levels, the decoder
     upsamples with a 2x2 transposed conv and concatenates the skip connection. Weights are kept
     channels-last, and inputs should be too (``features.contiguous(memory_format=
     torch.channels_last)``).
@@ -66,13 +79,13 @@ class MapPredictor(nn.Module):
         self.down = nn.ModuleList()
         in_channels = NUM_FEATURES
         for width in widths:
-            self.down.append(_double_conv(in_channels, width))
+            self.down.append(_double_conv(in_channels, width, self.settings.norm))
             in_channels = width
         self.up = nn.ModuleList()
         self.merge = nn.ModuleList()
         for coarse, fine in zip(widths[:0:-1], widths[-2::-1], strict=True):
             self.up.append(nn.ConvTranspose2d(coarse, fine, 2, stride=2))
-            self.merge.append(_double_conv(2 * fine, fine))
+            self.merge.append(_double_conv(2 * fine, fine, self.settings.norm))
         self.head = nn.Conv2d(widths[0], 1, 1)
         self.to(memory_format=torch.channels_last)  # about twice as fast on CPU
 

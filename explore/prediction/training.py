@@ -250,7 +250,7 @@ def train(
     state = _initial_state(model_settings, settings)
     if checkpoint.last.is_file():
         saved = torch.load(checkpoint.last, map_location="cpu", weights_only=True)
-        if saved["settings"] != asdict(model_settings):
+        if PredictorSettings(**saved["settings"]) != model_settings:
             raise ValueError(
                 f"{checkpoint.last} was trained with {saved['settings']}, not "
                 f"{asdict(model_settings)}; use another run directory"
