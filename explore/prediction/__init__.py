@@ -16,14 +16,12 @@ unknown cells of a belief, trained by supervision on simulated (belief, true map
 from explore.prediction.model import MapPredictor, PredictorSettings, load_predictor
 from explore.prediction.predict import predict_free, predict_free_pixels
 from explore.prediction.transform import (
-    PREDICTED_MAP_KEY,
     SHIPPED_WEIGHTS,
     MapPredictionSettings,
     MapPredictionTransform,
 )
 
 __all__ = [
-    "PREDICTED_MAP_KEY",
     "SHIPPED_WEIGHTS",
     "MapPredictionSettings",
     "MapPredictionTransform",

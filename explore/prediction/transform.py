@@ -32,14 +32,12 @@ import torch.nn.functional as F
 from tensordict import TensorDictBase
 from torchrl.data import Bounded, Composite
 
-from explore.contract import BELIEF_KEY, POSE_KEY
+from explore.contract import BELIEF_KEY, POSE_KEY, PREDICTED_MAP_KEY
 from explore.prediction.encoding import pixel_counts
 from explore.prediction.model import MapPredictor, load_predictor
 from explore.prediction.predict import overlay_known, pixel_probabilities, pixels_to_cells
 from explore.transforms.common import BeliefImageTransform, BeliefPose
 
-PREDICTED_MAP_KEY = "predicted_map"
-"""``[*B, 1, size, size] float32``: probability of free, aligned with ``global_map``."""
 SHIPPED_WEIGHTS = Path(__file__).parent / "houseexpo_predictor.pt"
 """The predictor trained on HouseExpo's train split (model card beside it)."""
 REFRESH_MODES = ("always", "changed")
@@ -171,27 +169,32 @@ class MapPredictionTransform(BeliefImageTransform):
             self._counts[rows] = counts[rows]
             self._age[rows] = 0
 
-    def _image(
-        self,
-        tensordict: TensorDictBase,
-        inputs: BeliefPose,
-        mode: str,
-        rows: torch.Tensor | None = None,
-    ) -> TensorDictBase:
-        """Write the image into ``tensordict``; ``mode`` is ``"stateless"``, ``"reset"`` (of
-        the ``rows``) or ``"step"``."""
-        belief, batch_shape = inputs.belief, inputs.batch_shape
-        if mode == "stateless":
-            image = self._predict(belief, self._counts_of(belief))
-        else:
-            names = ("_image_state", "_counts", "_age")
-            if mode == "reset" or not self._state_fits(belief, "_image_state"):
-                self._reset_state(names, self._fresh, belief, rows)
-            else:
-                self._refresh(belief)
-            image = self._image_state.clone()
-        tensordict.set(self.out_keys[0], image.view(*batch_shape, *image.shape[1:]))
+    _STATE = ("_image_state", "_counts", "_age")
+
+    def _write(self, tensordict: TensorDictBase, inputs: BeliefPose, image: torch.Tensor):
+        """Set ``image`` ``[N, 1, size, size]`` as the out key in the tensordict's batch shape."""
+        tensordict.set(self.out_keys[0], image.view(*inputs.batch_shape, *image.shape[1:]))
         return tensordict
+
+    def _image(self, tensordict: TensorDictBase, inputs: BeliefPose) -> TensorDictBase:
+        """Stateless: the prediction of the tensordict's own beliefs."""
+        image = self._predict(inputs.belief, self._counts_of(inputs.belief))
+        return self._write(tensordict, inputs, image)
+
+    def _reset_image(
+        self, tensordict: TensorDictBase, inputs: BeliefPose, rows: torch.Tensor
+    ) -> TensorDictBase:
+        """Predict the reset ``rows`` ``[N]`` bool afresh (every row when the state does not fit)."""
+        self._reset_state(self._STATE, self._fresh, inputs.belief, rows)
+        return self._write(tensordict, inputs, self._image_state.clone())
+
+    def _step_image(self, tensordict: TensorDictBase, inputs: BeliefPose) -> TensorDictBase:
+        """Refresh the rows the settings say are due (:meth:`_refresh`)."""
+        if self._state_fits(inputs.belief, "_image_state"):
+            self._refresh(inputs.belief)
+        else:
+            self._reset_state(self._STATE, self._fresh, inputs.belief, None)
+        return self._write(tensordict, inputs, self._image_state.clone())
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         device = self._belief_device(observation_spec)
