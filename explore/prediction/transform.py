@@ -184,7 +184,7 @@ class MapPredictionTransform(BeliefImageTransform):
     def _reset_image(
         self, tensordict: TensorDictBase, inputs: BeliefPose, rows: torch.Tensor
     ) -> TensorDictBase:
-        """Predict the reset ``rows`` ``[N]`` bool afresh (every row when the state does not fit)."""
+        """Predict the reset ``rows`` ``[N]`` bool afresh (all rows when the state does not fit)."""
         self._reset_state(self._STATE, self._fresh, inputs.belief, rows)
         return self._write(tensordict, inputs, self._image_state.clone())
 
