@@ -5,6 +5,8 @@
 * ``nearest_frontier``, ``info_gain_frontier``, ``explore_lite``: frontier exploration planned
   over the robot's real moves to poses that see the frontier
   (:mod:`explore.baselines.motion_planners`);
+* ``distance_advantage``: the cluster near the robot and far from the other clusters, on the
+  same planning core (:mod:`explore.baselines.distance_advantage`);
 * ``greedy_frontier``, ``greedy_info_gain_frontier``: the earlier planners that follow a block
   wavefront greedily one move at a time (:mod:`explore.baselines.frontier`; the shipped policy's
   planner hint was trained with ``greedy_frontier``);
@@ -18,6 +20,10 @@ from typing import Any
 
 from tensordict.nn import TensorDictModuleBase
 
+from explore.baselines.distance_advantage import (
+    DistanceAdvantagePlanner,
+    DistanceAdvantageSettings,
+)
 from explore.baselines.frontier import (
     FrontierPolicy,
     GreedyFrontierSettings,
@@ -42,6 +48,8 @@ from explore.sim.params import SimParams
 __all__ = [
     "BASELINES",
     "PLANNERS",
+    "DistanceAdvantagePlanner",
+    "DistanceAdvantageSettings",
     "ExploreLitePlanner",
     "ExploreLiteSettings",
     "FrontierPolicy",
@@ -67,6 +75,7 @@ PLANNERS.register("random", RandomPolicy, RandomSettings)
 PLANNERS.register("nearest_frontier", NearestFrontierPlanner, NearestFrontierSettings)
 PLANNERS.register("info_gain_frontier", InfoGainFrontierPlanner, InfoGainFrontierSettings)
 PLANNERS.register("explore_lite", ExploreLitePlanner, ExploreLiteSettings)
+PLANNERS.register("distance_advantage", DistanceAdvantagePlanner, DistanceAdvantageSettings)
 PLANNERS.register("greedy_frontier", NearestFrontierPolicy, GreedyFrontierSettings)
 PLANNERS.register("greedy_info_gain_frontier", InfoGainFrontierPolicy, GreedyInfoGainSettings)
 

@@ -184,7 +184,7 @@ class MotionFrontierPlanner(TensorDictModuleBase):
         self.min_cluster_cells = min_cluster_cells
         self.tables = search_tables(params)
         view_range = params.laser_range_cells - settings.view_margin_m * params.cells_per_m
-        lambda_, potential_scale, gain_scale = self._objective_weights()
+        lambda_, potential_scale, gain_scale, advantage_weight = self._objective_weights()
         self._config = PlannerConfig(
             objective=self.objective,
             cell_m=float(params.cell_size_m),
@@ -192,6 +192,7 @@ class MotionFrontierPlanner(TensorDictModuleBase):
             lambda_=float(lambda_),
             potential_scale=float(potential_scale),
             gain_scale=float(gain_scale),
+            advantage_weight=float(advantage_weight),
             search=SearchConfig(
                 view_range2=float(view_range**2),
                 offset=float(heuristic_offset(view_range)),
@@ -211,9 +212,9 @@ class MotionFrontierPlanner(TensorDictModuleBase):
         # each stepping thread's search scratch (over_rows), by thread id, and its next stamp
         self._scratch: dict[int, tuple[ThreadScratch, list[int]]] = {}
 
-    def _objective_weights(self) -> tuple[float, float, float]:
-        """``(lambda_, potential_scale, gain_scale)`` of the objective."""
-        return 0.0, 0.0, 0.0
+    def _objective_weights(self) -> tuple[float, float, float, float]:
+        """``(lambda_, potential_scale, gain_scale, advantage_weight)`` of the objective."""
+        return 0.0, 0.0, 0.0, 0.0
 
     @property
     def no_goal(self) -> torch.Tensor:
@@ -328,8 +329,8 @@ class InfoGainFrontierPlanner(NearestFrontierPlanner):
         self.lambda_ = settings.lambda_
         super().__init__(params, settings)
 
-    def _objective_weights(self) -> tuple[float, float, float]:
-        return self.lambda_, 0.0, 0.0
+    def _objective_weights(self) -> tuple[float, float, float, float]:
+        return self.lambda_, 0.0, 0.0, 0.0
 
 
 class ExploreLitePlanner(MotionFrontierPlanner):
@@ -352,5 +353,5 @@ class ExploreLitePlanner(MotionFrontierPlanner):
         cells = max(1, math.ceil(settings.min_frontier_size_m * params.cells_per_m - 1e-9))
         super().__init__(params, settings, cells)
 
-    def _objective_weights(self) -> tuple[float, float, float]:
-        return 0.0, self.potential_scale, self.gain_scale
+    def _objective_weights(self) -> tuple[float, float, float, float]:
+        return 0.0, self.potential_scale, self.gain_scale, 0.0

@@ -48,6 +48,9 @@ INFO_GAIN = 1
 """Objective: the cluster maximising ``I(x) - lambda_ L(x)`` (the reference paper's eq. 1)."""
 EXPLORE_LITE = 2
 """Objective: the cluster minimising ``potential_scale L(x) - gain_scale size(x)``."""
+DISTANCE_ADVANTAGE = 3
+"""Objective: the cluster maximising ``advantage_weight D(x) - L(x)``, ``D(x)`` the mean
+geodesic distance from the cluster to the other clusters (the distance advantage)."""
 
 MAX_PLAN = 1024
 """Longest plan a row keeps, actions."""
@@ -66,10 +69,11 @@ class PlannerConfig(NamedTuple):
     """A planner's constants, from its settings and the simulator parameters.
 
     Attributes:
-        objective: :data:`NEAREST`, :data:`INFO_GAIN` or :data:`EXPLORE_LITE`.
+        objective: :data:`NEAREST`, :data:`INFO_GAIN`, :data:`EXPLORE_LITE` or
+            :data:`DISTANCE_ADVANTAGE`.
         cell_m: cell size, m.
         range_cells: laser range, cells.
-        lambda_, potential_scale, gain_scale: the objective's weights.
+        lambda_, potential_scale, gain_scale, advantage_weight: the objective's weights.
         search: the bounds of each :func:`~explore.baselines.motion_search.pose_search`.
         margin: the env's occupied margin, cells (padded position = pose + margin).
         window: half side of the box around the robot whose layers a step may change, cells.
@@ -86,6 +90,7 @@ class PlannerConfig(NamedTuple):
     lambda_: float
     potential_scale: float
     gain_scale: float
+    advantage_weight: float
     search: SearchConfig
     margin: int
     window: int
@@ -236,15 +241,45 @@ def thread_scratch(
 
 
 @numba.njit(cache=True, nogil=True)
+def _mean_cluster_distance_m(
+    belief: np.ndarray,
+    fits: np.ndarray,
+    cells: np.ndarray,
+    starts: np.ndarray,
+    k: int,
+    cell_m: float,
+) -> float:
+    """Mean over the other clusters reachable from cluster ``k`` of the geodesic distance (over
+    known free cells, whether the robot fits or not) from ``k``'s cells to the nearest cell of
+    each, m (clusters as :func:`label_clusters` gives them:
+    ``cells [N]`` int64 flat, cluster ``j`` is ``cells[starts[j]:starts[j + 1]]``); 0 when no
+    other cluster is reachable."""
+    dist = geodesic(belief, fits, cells[starts[k] : starts[k + 1]], False, -1, 0)
+    total, count = 0.0, 0
+    for j in range(starts.shape[0] - 1):
+        if j == k:
+            continue
+        nearest = FAR
+        for i in range(starts[j], starts[j + 1]):
+            nearest = min(nearest, dist[cells[i]])
+        if nearest < FAR:
+            total += nearest / SIDE * cell_m
+            count += 1
+    return total / count if count > 0 else 0.0
+
+
+@numba.njit(cache=True, nogil=True)
 def _choose(
     belief: np.ndarray,
+    fits: np.ndarray,
     cells: np.ndarray,
     starts: np.ndarray,
     robot_dist: np.ndarray,
     config: PlannerConfig,
 ) -> int:
     """The cluster the objective prefers among those reachable (``robot_dist`` ``[H * W]``
-    int32, :func:`geodesic` from the robot); -1: none."""
+    int32, :func:`geodesic` from the robot; ``fits [H, W]`` bool where the robot disc fits);
+    -1: none."""
     height, width = belief.shape
     cell_m, range_cells = config.cell_m, config.range_cells
     reach = int(math.floor(range_cells))
@@ -269,6 +304,9 @@ def _choose(
         elif config.objective == EXPLORE_LITE:
             size_m = (starts[k + 1] - starts[k]) * cell_m
             score = -(config.potential_scale * length_m - config.gain_scale * size_m)
+        elif config.objective == DISTANCE_ADVANTAGE:
+            spread_m = _mean_cluster_distance_m(belief, fits, cells, starts, k, cell_m)
+            score = config.advantage_weight * spread_m - length_m
         else:
             score = -length_m
         if score > best_score:
@@ -412,7 +450,7 @@ def _targets(
         sources = np.sort(cells)
     else:
         robot_dist = geodesic(belief, state.fits[b], robot, True, -1, 0)
-        chosen = _choose(belief, cells, starts, robot_dist, config)
+        chosen = _choose(belief, state.fits[b], cells, starts, robot_dist, config)
         if chosen < 0:  # none reachable at all
             for i in range(cells.shape[0]):
                 blacklist.reshape(-1)[cells[i]] = True
