@@ -14,7 +14,8 @@ settings dataclass beside it:
 ``L(x)`` is the robot's path length to cluster ``x`` in metres (a chamfer geodesic over known
 free cells, that may end in a gap too narrow for the robot but not pass one), ``I(x)`` the
 unknown area in m^2 within laser range of the cluster cell nearest to the robot along that path,
-``size(x)`` the cluster's length in metres (cells x cell size).
+``size(x)`` the cluster's length in metres (cells x cell size). A fourth objective on the same
+core, the distance advantage, is :mod:`explore.baselines.distance_advantage`.
 
 Every policy reads ``belief [B, H, W]``, ``pose [B, 3]`` and ``collided [B, 1]`` (see
 :mod:`explore.contract`), writes ``action [B]``, and keeps per-row state that :meth:`reset` or an
