@@ -13,8 +13,9 @@ Figures (one JSON object on stdout, progress on stderr):
 * ``full_env``: the composed training env of ``configs/env/procedural.yaml`` (CatFrames,
   GlobalMapTransform and APFRewardTransform on, ``apf.enabled=true``) at B=256;
   ``full_env_frontier_field`` the same with the FrontierFieldTransform and its progress reward,
-  ``full_env_planner_hint`` with the PlannerHintTransform too (``greedy_frontier``, the shipped
-  policy's), ``full_env_nearest_hint`` with ``nearest_frontier`` as the hint's planner.
+  ``full_env_planner_hint`` with the PlannerHintTransform too (its default planner,
+  ``greedy_frontier``), ``full_env_nearest_hint`` with ``nearest_frontier`` as the hint's
+  planner (the shipped ``dqn_houseexpo``'s observation).
 * ``gym_vector``: the gymnasium vector env (:class:`~explore.envs.gym_vector.
   GridExplorerVectorEnv`, numpy in and out, same-step autoreset) at B=256 beside the TorchRL env
   it steps (``torchrl_steps_per_s``: its ``torchrl_env``, the composed training env with the
@@ -137,9 +138,9 @@ def _train_config(overrides: list[str]) -> DictConfig:
 
 #: the frontier field and its progress reward (the shipped policy's observation and reward)
 FIELD_OVERRIDES = ["env.frontier_field.enabled=true", "env.frontier_field.progress_coef=1.0"]
-#: and the planner hint (the shipped policy's observation)
+#: and the planner hint, its default planner
 HINT_OVERRIDES = [*FIELD_OVERRIDES, "env.planner_hint.enabled=true"]
-#: and the hint of the planner over real moves
+#: and the hint of the planner over real moves (the shipped dqn_houseexpo's observation)
 NEAREST_HINT_OVERRIDES = [*HINT_OVERRIDES, "env.planner_hint.planner=nearest_frontier"]
 
 

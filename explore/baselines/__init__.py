@@ -8,8 +8,8 @@
 * ``distance_advantage``: the cluster near the robot and far from the other clusters, on the
   same planning core (:mod:`explore.baselines.distance_advantage`);
 * ``greedy_frontier``, ``greedy_info_gain_frontier``: the earlier planners that follow a block
-  wavefront greedily one move at a time (:mod:`explore.baselines.frontier`; the shipped policy's
-  planner hint was trained with ``greedy_frontier``);
+  wavefront greedily one move at a time (:mod:`explore.baselines.frontier`; ``greedy_frontier``
+  is the planner hint's default, the shipped ``dqn_houseexpo`` observes ``nearest_frontier``);
 * ``random``: uniform random actions (:mod:`explore.baselines.uniform`).
 
 ``PLANNERS.build(name, params, **values)`` (or :func:`make_baseline`) builds one from its
