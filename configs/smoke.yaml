@@ -1,4 +1,4 @@
-# A one-minute run of the whole pipeline (what CI runs): python train.py --config-name smoke
+# The whole pipeline in seconds (what the tests run): python train.py --config-name smoke
 defaults:
   - train
   - _self_
