@@ -69,6 +69,7 @@ PLANNER_ACTION_KEY: Final = "planner_action"
 FRONTIER_PROGRESS_KEY: Final = "frontier_progress"  # FrontierFieldTransform's progress, m
 APF_REWARD_KEY: Final = "apf_reward"  # APFRewardTransform's R_e (the reference paper's eq 9)
 PREDICTED_MAP_KEY: Final = "predicted_map"  # MapPredictionTransform's probability of free
+FREE_PRIOR_KEY: Final = "free_prior"  # [*B, H, W] float32 probability of free, read by planners
 OBSERVATION_KEY: Final = "observation"
 EPISODE_REWARD_KEY: Final = "episode_reward"
 

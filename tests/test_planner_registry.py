@@ -29,10 +29,15 @@ def test_every_planner_builds_from_its_defaults_and_acts():
 
 @pytest.mark.parametrize(
     ("name", "setting"),
-    [(name, f.name) for name, entry in PLANNERS.items() for f in fields(entry.settings)],
+    [
+        (name, f.name)
+        for name, entry in PLANNERS.items()
+        for f in fields(entry.settings)
+        if f.type is not bool
+    ],
 )
 def test_an_impossible_setting_is_refused_by_its_name(name, setting):
-    # every setting of these planners is a count, a length, an angle, a weight or a seed
+    # every setting of these planners but a switch is a count, a length, a weight or a seed
     with pytest.raises(ValueError, match=f"\\.{setting}=-1 must be"):
         PLANNERS.build(name, PARAMS, **{setting: -1})
     with pytest.raises(ValueError, match=f"{name} has no setting no_such_setting"):

@@ -13,7 +13,9 @@ settings dataclass beside it:
 
 ``L(x)`` is the robot's path length to cluster ``x`` in metres (a chamfer geodesic over known
 free cells, that may end in a gap too narrow for the robot but not pass one), ``I(x)`` the
-unknown area in m^2 within laser range of the cluster cell nearest to the robot along that path,
+unknown area in m^2 within laser range of the cluster cell nearest to the robot along that path
+(with ``reads_free_prior``, each unknown cell counted by its probability of free in
+``free_prior [B, H, W]``: the expected new area under a prior over the unseen map),
 ``size(x)`` the cluster's length in metres (cells x cell size). A fourth objective on the same
 core, the distance advantage, is :mod:`explore.baselines.distance_advantage`.
 
@@ -63,6 +65,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from explore.baselines.motion_rows import (
+    DISTANCE_ADVANTAGE,
     EXPLORE_LITE,
     INFO_GAIN,
     NEAREST,
@@ -82,7 +85,7 @@ from explore.baselines.motion_search import (
     step_reach,
 )
 from explore.baselines.settings_checks import check_at_least
-from explore.contract import BELIEF_KEY, COLLIDED_KEY, IS_INIT_KEY, POSE_KEY
+from explore.contract import BELIEF_KEY, COLLIDED_KEY, FREE_PRIOR_KEY, IS_INIT_KEY, POSE_KEY
 from explore.sim.kernels import over_rows
 from explore.sim.params import SimParams
 
@@ -114,6 +117,17 @@ class MotionPlannerSettings:
 
 
 @dataclass
+class GainPriorSettings:
+    """The setting of the rules with a gain term ``I(x)`` (information gain, distance advantage
+    with ``gain_weight``)."""
+
+    reads_free_prior: bool = False
+    """``I(x)`` counts each unknown cell's probability of free, read from
+    ``free_prior [B, H, W]`` (a map predictor's: :mod:`explore.prediction.free_prior`); False:
+    every unknown cell counts 1"""
+
+
+@dataclass
 class NearestFrontierSettings(MotionPlannerSettings):
     """Settings of :class:`NearestFrontierPlanner`."""
 
@@ -126,7 +140,7 @@ class NearestFrontierSettings(MotionPlannerSettings):
 
 
 @dataclass
-class InfoGainFrontierSettings(NearestFrontierSettings):
+class InfoGainFrontierSettings(NearestFrontierSettings, GainPriorSettings):
     """Settings of :class:`InfoGainFrontierPlanner`."""
 
     lambda_: float = 4.0
@@ -164,7 +178,8 @@ class MotionFrontierPlanner(TensorDictModuleBase):
         min_cluster_cells: smallest frontier cluster worth a visit, cells.
 
     Raises:
-        ValueError: ``settings.view_margin_m`` is not less than the laser range.
+        ValueError: ``settings.view_margin_m`` is not less than the laser range, or
+            ``settings.reads_free_prior`` for an objective without a gain term.
     """
 
     objective = NEAREST
@@ -179,13 +194,24 @@ class MotionFrontierPlanner(TensorDictModuleBase):
                 f"{params.laser_range_m} m"
             )
         self.in_keys = [BELIEF_KEY, POSE_KEY, COLLIDED_KEY]
+        self.reads_free_prior = (
+            isinstance(settings, GainPriorSettings) and settings.reads_free_prior
+        )
+        if self.reads_free_prior:
+            self.in_keys.append(FREE_PRIOR_KEY)
         self.out_keys = ["action"]
         self.params = params
         self.settings = settings
         self.min_cluster_cells = min_cluster_cells
         self.tables = search_tables(params)
         view_range = params.laser_range_cells - settings.view_margin_m * params.cells_per_m
-        lambda_, potential_scale, gain_scale, advantage_weight = self._objective_weights()
+        lambda_, potential_scale, gain_scale, advantage_weight, gain_weight = (
+            self._objective_weights()
+        )
+        if self.reads_free_prior and not self._counts_gain(gain_weight):
+            raise ValueError(
+                f"reads_free_prior=True: {type(self).__name__} has no gain term to weigh"
+            )
         self._config = PlannerConfig(
             objective=self.objective,
             cell_m=float(params.cell_size_m),
@@ -194,6 +220,7 @@ class MotionFrontierPlanner(TensorDictModuleBase):
             potential_scale=float(potential_scale),
             gain_scale=float(gain_scale),
             advantage_weight=float(advantage_weight),
+            gain_weight=float(gain_weight),
             search=SearchConfig(
                 view_range2=float(view_range**2),
                 offset=float(heuristic_offset(view_range)),
@@ -213,9 +240,33 @@ class MotionFrontierPlanner(TensorDictModuleBase):
         # each stepping thread's search scratch (over_rows), by thread id, and its next stamp
         self._scratch: dict[int, tuple[ThreadScratch, list[int]]] = {}
 
-    def _objective_weights(self) -> tuple[float, float, float, float]:
-        """``(lambda_, potential_scale, gain_scale, advantage_weight)`` of the objective."""
-        return 0.0, 0.0, 0.0, 0.0
+    def _objective_weights(self) -> tuple[float, float, float, float, float]:
+        """``(lambda_, potential_scale, gain_scale, advantage_weight, gain_weight)`` of the
+        objective."""
+        return 0.0, 0.0, 0.0, 0.0, 0.0
+
+    def _counts_gain(self, gain_weight: float) -> bool:
+        """Whether the objective has the gain term ``I(x)``."""
+        return self.objective == INFO_GAIN or (
+            self.objective == DISTANCE_ADVANTAGE and gain_weight > 0
+        )
+
+    def _free_prior(self, tensordict: TensorDictBase, shape: torch.Size) -> np.ndarray:
+        """``[B, H, W]`` float32 ``free_prior`` when the settings read it, else ``[B, 0, 0]``."""
+        if not self.reads_free_prior:
+            return np.zeros((shape[0], 0, 0), dtype=np.float32)
+        if FREE_PRIOR_KEY not in tensordict.keys():
+            raise KeyError(
+                f"{type(self).__name__} reads {FREE_PRIOR_KEY!r} [B, H, W] (reads_free_prior="
+                "True): put a FreePriorModule before it (explore.prediction.free_prior)"
+            )
+        prior = tensordict.get(FREE_PRIOR_KEY)
+        if prior.shape != shape:
+            raise ValueError(
+                f"{FREE_PRIOR_KEY} must have the belief's shape {list(shape)}, "
+                f"got {list(prior.shape)}"
+            )
+        return np.ascontiguousarray(prior.to("cpu", torch.float32).numpy())
 
     @property
     def no_goal(self) -> torch.Tensor:
@@ -264,6 +315,7 @@ class MotionFrontierPlanner(TensorDictModuleBase):
         if IS_INIT_KEY in tensordict.keys():
             self.reset(tensordict.get(IS_INIT_KEY))
         belief = np.ascontiguousarray(belief_t.cpu().numpy())
+        prior = self._free_prior(tensordict, belief_t.shape)
         pose = tensordict.get(POSE_KEY).to("cpu", torch.float32)
         # padded float32 positions, as the env holds them (pose = padded - margin, exactly)
         pos = (pose[:, :2] + float(self.tables.margin)).numpy()
@@ -280,6 +332,7 @@ class MotionFrontierPlanner(TensorDictModuleBase):
             scratch, stamp = self._thread_scratch(height, width)
             stamp[0] = step_rows(
                 belief[rows],
+                prior[rows],
                 pos[rows],
                 heading[rows],
                 collided[rows],
@@ -330,8 +383,8 @@ class InfoGainFrontierPlanner(NearestFrontierPlanner):
         self.lambda_ = settings.lambda_
         super().__init__(params, settings)
 
-    def _objective_weights(self) -> tuple[float, float, float, float]:
-        return self.lambda_, 0.0, 0.0, 0.0
+    def _objective_weights(self) -> tuple[float, float, float, float, float]:
+        return self.lambda_, 0.0, 0.0, 0.0, 0.0
 
 
 class ExploreLitePlanner(MotionFrontierPlanner):
@@ -354,5 +407,5 @@ class ExploreLitePlanner(MotionFrontierPlanner):
         cells = max(1, math.ceil(settings.min_frontier_size_m * params.cells_per_m - 1e-9))
         super().__init__(params, settings, cells)
 
-    def _objective_weights(self) -> tuple[float, float, float, float]:
-        return 0.0, self.potential_scale, self.gain_scale, 0.0
+    def _objective_weights(self) -> tuple[float, float, float, float, float]:
+        return 0.0, self.potential_scale, self.gain_scale, 0.0, 0.0

@@ -49,8 +49,9 @@ INFO_GAIN = 1
 EXPLORE_LITE = 2
 """Objective: the cluster minimising ``potential_scale L(x) - gain_scale size(x)``."""
 DISTANCE_ADVANTAGE = 3
-"""Objective: the cluster maximising ``advantage_weight D(x) - L(x)``, ``D(x)`` the mean
-geodesic distance from the cluster to the other clusters (the distance advantage)."""
+"""Objective: the cluster maximising ``advantage_weight D(x) - L(x) + gain_weight I(x)``,
+``D(x)`` the mean geodesic distance from the cluster to the other clusters (the distance
+advantage)."""
 
 MAX_PLAN = 1024
 """Longest plan a row keeps, actions."""
@@ -73,7 +74,8 @@ class PlannerConfig(NamedTuple):
             :data:`DISTANCE_ADVANTAGE`.
         cell_m: cell size, m.
         range_cells: laser range, cells.
-        lambda_, potential_scale, gain_scale, advantage_weight: the objective's weights.
+        lambda_, potential_scale, gain_scale, advantage_weight, gain_weight: the objective's
+            weights.
         search: the bounds of each :func:`~explore.baselines.motion_search.pose_search`.
         margin: the env's occupied margin, cells (padded position = pose + margin).
         window: half side of the box around the robot whose layers a step may change, cells.
@@ -91,6 +93,7 @@ class PlannerConfig(NamedTuple):
     potential_scale: float
     gain_scale: float
     advantage_weight: float
+    gain_weight: float
     search: SearchConfig
     margin: int
     window: int
@@ -269,8 +272,28 @@ def _mean_cluster_distance_m(
 
 
 @numba.njit(cache=True, nogil=True)
+def _expected_gain_m2(
+    belief: np.ndarray, prior: np.ndarray, cell: int, range_cells: float, cell_m: float
+) -> float:
+    """``I(x)``: the expected free area among the unknown cells within ``range_cells`` of the
+    flat cell ``cell``, m^2; each unknown cell counts its ``prior [H, W]`` probability of free,
+    or 1 when ``prior`` is empty (``[0, 0]``: every unknown cell may be free)."""
+    height, width = belief.shape
+    reach = int(math.floor(range_cells))
+    r0, c0 = cell // width, cell % width
+    weighted = prior.shape[0] > 0
+    total = 0.0
+    for r in range(max(r0 - reach, 0), min(r0 + reach + 1, height)):
+        for c in range(max(c0 - reach, 0), min(c0 + reach + 1, width)):
+            if (r - r0) ** 2 + (c - c0) ** 2 <= range_cells**2 and belief[r, c] == UNKNOWN:
+                total += prior[r, c] if weighted else 1.0
+    return total * cell_m * cell_m
+
+
+@numba.njit(cache=True, nogil=True)
 def _choose(
     belief: np.ndarray,
+    prior: np.ndarray,
     fits: np.ndarray,
     cells: np.ndarray,
     starts: np.ndarray,
@@ -278,11 +301,9 @@ def _choose(
     config: PlannerConfig,
 ) -> int:
     """The cluster the objective prefers among those reachable (``robot_dist`` ``[H * W]``
-    int32, :func:`geodesic` from the robot; ``fits [H, W]`` bool where the robot disc fits);
-    -1: none."""
-    height, width = belief.shape
+    int32, :func:`geodesic` from the robot; ``fits [H, W]`` bool where the robot disc fits;
+    ``prior`` as :func:`_expected_gain_m2`); -1: none."""
     cell_m, range_cells = config.cell_m, config.range_cells
-    reach = int(math.floor(range_cells))
     best, best_score = -1, -np.inf
     for k in range(starts.shape[0] - 1):
         near, near_d = -1, FAR
@@ -293,20 +314,17 @@ def _choose(
             continue
         length_m = near_d / SIDE * cell_m
         if config.objective == INFO_GAIN:
-            r0, c0 = near // width, near % width
-            unknown = 0
-            for r in range(max(r0 - reach, 0), min(r0 + reach + 1, height)):
-                for c in range(max(c0 - reach, 0), min(c0 + reach + 1, width)):
-                    if (r - r0) ** 2 + (c - c0) ** 2 <= range_cells**2 and belief[r, c] == UNKNOWN:
-                        unknown += 1
-            # the reference paper's eq. 1
-            score = unknown * cell_m * cell_m - config.lambda_ * length_m
+            gain_m2 = _expected_gain_m2(belief, prior, near, range_cells, cell_m)
+            score = gain_m2 - config.lambda_ * length_m  # the reference paper's eq. 1
         elif config.objective == EXPLORE_LITE:
             size_m = (starts[k + 1] - starts[k]) * cell_m
             score = -(config.potential_scale * length_m - config.gain_scale * size_m)
         elif config.objective == DISTANCE_ADVANTAGE:
             spread_m = _mean_cluster_distance_m(belief, fits, cells, starts, k, cell_m)
             score = config.advantage_weight * spread_m - length_m
+            if config.gain_weight > 0:
+                gain_m2 = _expected_gain_m2(belief, prior, near, range_cells, cell_m)
+                score += config.gain_weight * gain_m2
         else:
             score = -length_m
         if score > best_score:
@@ -409,6 +427,7 @@ def _commit(
 def _targets(
     b: int,
     belief: np.ndarray,
+    prior: np.ndarray,
     robot: np.ndarray,
     state: RowState,
     memo: RowMemo,
@@ -450,7 +469,7 @@ def _targets(
         sources = np.sort(cells)
     else:
         robot_dist = geodesic(belief, state.fits[b], robot, True, -1, 0)
-        chosen = _choose(belief, state.fits[b], cells, starts, robot_dist, config)
+        chosen = _choose(belief, prior, state.fits[b], cells, starts, robot_dist, config)
         if chosen < 0:  # none reachable at all
             for i in range(cells.shape[0]):
                 blacklist.reshape(-1)[cells[i]] = True
@@ -545,6 +564,7 @@ def _remember(
 def _replan(
     b: int,
     belief: np.ndarray,
+    prior: np.ndarray,
     pos: np.ndarray,
     heading: int,
     robot: np.ndarray,
@@ -566,7 +586,9 @@ def _replan(
     tries = 0
     while tries < config.max_tries:
         use_memo = config.objective == NEAREST and memo.valid[b]
-        found, sources, stamp = _targets(b, belief, robot, state, memo, config, scratch, stamp)
+        found, sources, stamp = _targets(
+            b, belief, prior, robot, state, memo, config, scratch, stamp
+        )
         if found == _FORGIVEN:
             continue
         if found == _NONE_LEFT:
@@ -601,6 +623,7 @@ def _replan(
 @numba.njit(cache=True, nogil=True)
 def step_rows(
     belief: np.ndarray,
+    free_prior: np.ndarray,
     pos: np.ndarray,
     heading: np.ndarray,
     collided: np.ndarray,
@@ -618,6 +641,8 @@ def step_rows(
 
     Args:
         belief: ``[B, H, W]`` uint8 the rows' beliefs.
+        free_prior: ``[B, H, W]`` float32 each cell's probability of free, that the gain term
+            ``I(x)`` counts over unknown cells, or ``[B, 0, 0]``: every unknown cell counts 1.
         pos: ``[B, 2]`` float32 padded positions (pose + margin, as the env holds them).
         heading: ``[B]`` int64 heading indices.
         collided: ``[B]`` bool the last forward move collided (the plan is dropped).
@@ -642,6 +667,17 @@ def step_rows(
             continue
         robot = np.array([cr * width + cc], dtype=np.int64)
         action[b], stamp = _replan(
-            b, row_belief, pos[b], heading[b], robot, state, memo, tables, config, scratch, stamp
+            b,
+            row_belief,
+            free_prior[b],
+            pos[b],
+            heading[b],
+            robot,
+            state,
+            memo,
+            tables,
+            config,
+            scratch,
+            stamp,
         )
     return stamp
