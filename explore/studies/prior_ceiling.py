@@ -32,7 +32,7 @@ from tensordict.nn import TensorDictModuleBase
 from explore.baselines import make_baseline
 from explore.contract import FREE, FREE_PRIOR_KEY
 from explore.envs.grid_explorer import GridExplorerEnv
-from explore.evaluation.metrics import per_map_metrics, size_terciles, summarise
+from explore.evaluation.metrics import COVERAGE_STEPS, per_map_metrics, size_terciles, summarise
 from explore.evaluation.paired import paired_differences
 from explore.evaluation.protocol import evaluate
 from explore.evaluation.runner import load_eval_maps
@@ -94,11 +94,11 @@ def label(name: str, values: dict, prior: str) -> str:
     return f"{name}[{settings}] ({prior})" if settings else f"{name} ({prior})"
 
 
-def markdown(summaries: dict, paired: dict, seconds: dict, reference: str) -> str:
-    """One row per run: AUC over all houses and by tercile, coverage@200, and the paired AUC
-    difference against ``reference`` with its 95% interval."""
+def markdown(summaries: dict, paired: dict, seconds: dict, reference: str, steps: int) -> str:
+    """One row per run: AUC over all houses and by tercile, coverage at the budget ``steps``,
+    and the paired AUC difference against ``reference`` with its 95% interval."""
     lines = [
-        f"| run | AUC | small | medium | large | cov@200 | AUC - {reference} [95%] | s |",
+        f"| run | AUC | small | medium | large | cov@{steps} | AUC - {reference} [95%] | s |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for run, groups in summaries.items():
@@ -110,7 +110,7 @@ def markdown(summaries: dict, paired: dict, seconds: dict, reference: str) -> st
         lines.append(
             f"| {run} | "
             + " | ".join(f"{a:.3f}" for a in auc)
-            + f" | {groups['all']['coverage_200']['mean']:.3f} | {diff} | {seconds[run]:.0f} |"
+            + f" | {groups['all'][f'coverage_{steps}']['mean']:.3f} | {diff} | {seconds[run]:.0f} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -144,11 +144,12 @@ def main(argv: list[str] | None = None) -> dict:
         start = time.perf_counter()
         curves = evaluate(make, map_index, cfg.start_seed, cfg.steps, cfg.batch_size, desc=run)
         seconds[run] = time.perf_counter() - start
-        metrics[run] = per_map_metrics(curves.coverage, curves.collisions)
+        steps = sorted({*COVERAGE_STEPS, cfg.steps})
+        metrics[run] = per_map_metrics(curves.coverage, curves.collisions, steps)
         summaries[run] = summarise(metrics[run], terciles)
     reference = label(args.reference, {}, "belief")
     paired = paired_differences(metrics, reference, terciles)
-    table = markdown(summaries, paired, seconds, reference)
+    table = markdown(summaries, paired, seconds, reference, cfg.steps)
     print(table)
     figures = {
         "maps": list(maps.names),
