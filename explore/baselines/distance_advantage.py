@@ -39,6 +39,7 @@ class DistanceAdvantageSettings(NearestFrontierSettings, GainPriorSettings):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        GainPriorSettings.__post_init__(self)
         check_at_least(self, 0, "advantage_weight", "gain_weight")
 
 

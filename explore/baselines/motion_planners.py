@@ -118,13 +118,19 @@ class MotionPlannerSettings:
 
 @dataclass
 class GainPriorSettings:
-    """The setting of the rules with a gain term ``I(x)`` (information gain, distance advantage
-    with ``gain_weight``)."""
+    """The settings of the rules with a gain term ``I(x)`` (information gain, distance
+    advantage with ``gain_weight``) for a prior over the unseen map."""
 
     reads_free_prior: bool = False
     """``I(x)`` counts each unknown cell's probability of free, read from
-    ``free_prior [B, H, W]`` (a map predictor's: :mod:`explore.prediction.free_prior`); False:
-    every unknown cell counts 1"""
+    ``free_prior [B, H, W]`` (the map predictor's, put in front of the planner by
+    :func:`explore.prediction.free_prior.with_predicted_prior`); False: every unknown cell
+    counts 1"""
+    prior_every_k_steps: int = 10
+    """steps between two predictions of a row's map by that predictor"""
+
+    def __post_init__(self) -> None:
+        check_at_least(self, 1, "prior_every_k_steps")
 
 
 @dataclass
@@ -148,6 +154,7 @@ class InfoGainFrontierSettings(NearestFrontierSettings, GainPriorSettings):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        GainPriorSettings.__post_init__(self)
         check_at_least(self, 0, "lambda_")
 
 

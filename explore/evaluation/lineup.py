@@ -6,11 +6,12 @@ of an exported policy. :func:`lineup_problems` checks every name (and reads ever
 anything runs, so a misspelt third policy never costs the first two's results.
 
 Baselines act in the bare :class:`~explore.envs.GridExplorerEnv` (they read ``belief`` and
-``pose``); a learned policy acts in the composed env of its training config (frames, global
-map: :func:`explore.policies.load_q_actor`) with ``belief`` kept. Every env is built over the
-same :class:`~explore.maps.MapSet` with the evaluation's simulator parameters, so all policies
-see the same maps, starts, sensor and motion; reward shaping is off and episodes never
-terminate early.
+``pose``; the ``predicted_*`` ones behind the shipped map predictor,
+:func:`~explore.prediction.free_prior.with_predicted_prior`); a learned policy acts in the
+composed env of its training config (frames, global map: :func:`explore.policies.load_q_actor`)
+with ``belief`` kept. Every env is built over the same :class:`~explore.maps.MapSet` with the
+evaluation's simulator parameters, so all policies see the same maps, starts, sensor and
+motion; reward shaping is off and episodes never terminate early.
 """
 
 from collections.abc import Callable, Mapping, Sequence
@@ -26,6 +27,7 @@ from explore.envs.grid_explorer import GridExplorerEnv
 from explore.maps import MapSet
 from explore.pipeline import sim_params
 from explore.policies import load_q_actor, resolve_policy
+from explore.prediction.free_prior import with_predicted_prior
 
 PolicyFactory = Callable[[int], tuple[TensorDictModuleBase, EnvBase]]
 
@@ -69,7 +71,7 @@ def policy_factory(
             env = GridExplorerEnv(
                 maps, batch_size=num_envs, params=params, device=device, seed=seed
             )
-            return make_baseline(name, params, **kwargs), env
+            return with_predicted_prior(make_baseline(name, params, **kwargs)), env
 
         return make_baseline_env
     path = resolve_policy(name)

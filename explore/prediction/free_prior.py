@@ -10,7 +10,9 @@ unknown and takes the belief's value for the cells seen since (the gain term onl
 unknown cells, so a stale prediction only ages where the map has not been seen yet).
 
 :class:`WithFreePrior` is a planner with its prior in front: one policy for
-:func:`~explore.evaluation.protocol.run_episodes` (``reset`` reaches both).
+:func:`~explore.evaluation.protocol.run_episodes` (``reset`` reaches both);
+:func:`with_predicted_prior` puts the shipped predictor in front of a planner that reads it
+(the ``predicted_*`` baselines, as ``eval.py`` runs them).
 """
 
 import torch
@@ -18,8 +20,9 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from explore.contract import BELIEF_KEY, FREE_PRIOR_KEY, IS_INIT_KEY
-from explore.prediction.model import MapPredictor
+from explore.prediction.model import MapPredictor, load_predictor
 from explore.prediction.predict import overlay_known, predict_free
+from explore.prediction.transform import SHIPPED_WEIGHTS
 
 
 class FreePriorModule(TensorDictModuleBase):
@@ -108,3 +111,16 @@ class WithFreePrior(TensorDictModuleBase):
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         return self.planner(self.prior(tensordict))
+
+
+def with_predicted_prior(
+    planner: TensorDictModuleBase, predictor: MapPredictor | None = None
+) -> TensorDictModuleBase:
+    """``planner`` with a :class:`FreePriorModule` of ``predictor`` (None: the shipped one) in
+    front when its settings read ``free_prior`` (``reads_free_prior``, refreshed every
+    ``prior_every_k_steps``); any other planner as it is."""
+    if not getattr(planner, "reads_free_prior", False):
+        return planner
+    predictor = load_predictor(SHIPPED_WEIGHTS) if predictor is None else predictor
+    every = planner.settings.prior_every_k_steps
+    return WithFreePrior(FreePriorModule(predictor, every), planner)

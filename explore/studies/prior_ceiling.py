@@ -10,7 +10,8 @@ laser range of a frontier cluster, :mod:`explore.baselines.motion_planners`), wr
 
 * ``belief``: every unknown cell may be free (the rule as shipped);
 * ``predicted``: each unknown cell counts the shipped map predictor's probability of free
-  (:class:`~explore.prediction.free_prior.FreePriorModule`, every ``--every`` steps);
+  (:func:`~explore.prediction.free_prior.with_predicted_prior`, every ``prior_every_k_steps``
+  steps, a setting of the rule);
 * ``oracle``: each unknown cell counts 1 if the true map has it free, else 0
   (:class:`TrueMapPrior`, which reads the env's true map: no robot can).
 
@@ -37,7 +38,7 @@ from explore.evaluation.paired import paired_differences
 from explore.evaluation.protocol import evaluate
 from explore.evaluation.runner import load_eval_maps
 from explore.pipeline import eval_env_config, sim_params
-from explore.prediction.free_prior import FreePriorModule, WithFreePrior
+from explore.prediction.free_prior import WithFreePrior, with_predicted_prior
 from explore.prediction.model import load_predictor
 from explore.prediction.transform import SHIPPED_WEIGHTS
 from explore.threads import use_threads
@@ -73,7 +74,7 @@ def parse_rule(text: str) -> tuple[str, dict]:
     return name, values
 
 
-def rule_factory(name: str, values: dict, prior: str, maps, params, every: int, seed: int):
+def rule_factory(name: str, values: dict, prior: str, maps, params, seed: int):
     """``make(num_envs) -> (policy, env)`` of the rule ``name`` with ``values`` and ``prior``."""
     predictor = load_predictor(SHIPPED_WEIGHTS) if prior == "predicted" else None
 
@@ -81,9 +82,10 @@ def rule_factory(name: str, values: dict, prior: str, maps, params, every: int, 
         env = GridExplorerEnv(maps, batch_size=num_envs, params=params, seed=seed)
         if prior == "belief":
             return make_baseline(name, params, **values), env
-        planner = make_baseline(name, params, **values, reads_free_prior=True)
-        source = TrueMapPrior(env) if prior == "oracle" else FreePriorModule(predictor, every)
-        return WithFreePrior(source, planner), env
+        planner = make_baseline(name, params, **{**values, "reads_free_prior": True})
+        if prior == "oracle":
+            return WithFreePrior(TrueMapPrior(env), planner), env
+        return with_predicted_prior(planner, predictor), env
 
     return make
 
@@ -120,7 +122,6 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--rule", action="append", required=True, help="name[:key=value,...]")
     parser.add_argument("--priors", nargs="+", default=list(PRIORS), choices=PRIORS)
     parser.add_argument("--reference", default="nearest_frontier")
-    parser.add_argument("--every", type=int, default=10, help="steps between predictions")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", type=Path, default=None)
     parser.add_argument("overrides", nargs="*", help="configs/eval.yaml overrides (maps, env)")
@@ -140,7 +141,7 @@ def main(argv: list[str] | None = None) -> dict:
             runs[label(name, values, prior)] = (name, values, prior)
     metrics, summaries, seconds = {}, {}, {}
     for run, (name, values, prior) in runs.items():
-        make = rule_factory(name, values, prior, maps, params, args.every, cfg.seed)
+        make = rule_factory(name, values, prior, maps, params, cfg.seed)
         start = time.perf_counter()
         curves = evaluate(make, map_index, cfg.start_seed, cfg.steps, cfg.batch_size, desc=run)
         seconds[run] = time.perf_counter() - start
