@@ -50,7 +50,11 @@ def columns_driven(planner, td: TensorDict, steps: int = 20) -> torch.Tensor:
 
 @pytest.mark.parametrize(
     ("name", "values"),
-    [("info_gain_frontier", {}), ("distance_advantage", {"gain_weight": 1.0})],
+    [
+        ("info_gain_frontier", {}),
+        ("gain_rate_frontier", {}),
+        ("distance_advantage", {"gain_weight": 1.0}),
+    ],
 )
 def test_the_gain_term_follows_the_prior_to_the_end_that_is_free(name, values):
     planner = PLANNERS.build(name, PARAMS, **values, reads_free_prior=True)

@@ -2,8 +2,8 @@
 
 :data:`PLANNERS` knows each by name, with its settings dataclass (declared next to its class):
 
-* ``nearest_frontier``, ``info_gain_frontier``, ``explore_lite``: frontier exploration planned
-  over the robot's real moves to poses that see the frontier
+* ``nearest_frontier``, ``info_gain_frontier``, ``gain_rate_frontier``, ``explore_lite``:
+  frontier exploration planned over the robot's real moves to poses that see the frontier
   (:mod:`explore.baselines.motion_planners`);
 * ``distance_advantage``: the cluster near the robot and far from the other clusters, on the
   same planning core (:mod:`explore.baselines.distance_advantage`);
@@ -34,6 +34,8 @@ from explore.baselines.frontier import (
 from explore.baselines.motion_planners import (
     ExploreLitePlanner,
     ExploreLiteSettings,
+    GainRatePlanner,
+    GainRateSettings,
     InfoGainFrontierPlanner,
     InfoGainFrontierSettings,
     MotionFrontierPlanner,
@@ -53,6 +55,8 @@ __all__ = [
     "ExploreLitePlanner",
     "ExploreLiteSettings",
     "FrontierPolicy",
+    "GainRatePlanner",
+    "GainRateSettings",
     "GreedyFrontierSettings",
     "GreedyInfoGainSettings",
     "InfoGainFrontierPlanner",
@@ -74,6 +78,7 @@ PLANNERS = Registry("planner")
 PLANNERS.register("random", RandomPolicy, RandomSettings)
 PLANNERS.register("nearest_frontier", NearestFrontierPlanner, NearestFrontierSettings)
 PLANNERS.register("info_gain_frontier", InfoGainFrontierPlanner, InfoGainFrontierSettings)
+PLANNERS.register("gain_rate_frontier", GainRatePlanner, GainRateSettings)
 PLANNERS.register("explore_lite", ExploreLitePlanner, ExploreLiteSettings)
 PLANNERS.register("distance_advantage", DistanceAdvantagePlanner, DistanceAdvantageSettings)
 PLANNERS.register("greedy_frontier", NearestFrontierPolicy, GreedyFrontierSettings)

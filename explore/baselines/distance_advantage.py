@@ -62,5 +62,5 @@ class DistanceAdvantagePlanner(NearestFrontierPlanner):
         self.gain_weight = settings.gain_weight
         super().__init__(params, settings)
 
-    def _objective_weights(self) -> tuple[float, float, float, float, float]:
-        return 0.0, 0.0, 0.0, self.advantage_weight, self.gain_weight
+    def _objective_weights(self) -> dict[str, float]:
+        return {"advantage_weight": self.advantage_weight, "gain_weight": self.gain_weight}

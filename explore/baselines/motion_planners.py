@@ -1,13 +1,15 @@
 """Frontier exploration planned over the robot's real moves, to poses that see the frontier.
 
 One planning core (:mod:`explore.baselines.motion_search`, stepped for every row by the compiled
-kernel of :mod:`explore.baselines.motion_rows`), three objectives, each a TorchRL policy with its
+kernel of :mod:`explore.baselines.motion_rows`), four objectives, each a TorchRL policy with its
 settings dataclass beside it:
 
 * :class:`NearestFrontierPlanner` -- Yamauchi (1997): the nearest frontier, in steps: one A*
   whose goals are the viewing poses of every frontier cluster;
 * :class:`InfoGainFrontierPlanner` -- the reference paper's equation 1: the cluster with the largest
   ``I(x) - lambda_ L(x)``;
+* :class:`GainRatePlanner` -- the expected new area per metre of path, the cluster with the
+  largest ``I(x) / (L(x) + path_offset_m)`` (the gain front-loaded for a fixed step budget);
 * :class:`ExploreLitePlanner` -- ROS explore_lite's cost: the cluster with the smallest
   ``potential_scale L(x) - gain_scale size(x)``, clusters under ``min_frontier_size_m`` ignored.
 
@@ -16,7 +18,7 @@ free cells, that may end in a gap too narrow for the robot but not pass one), ``
 unknown area in m^2 within laser range of the cluster cell nearest to the robot along that path
 (with ``reads_free_prior``, each unknown cell counted by its probability of free in
 ``free_prior [B, H, W]``: the expected new area under a prior over the unseen map),
-``size(x)`` the cluster's length in metres (cells x cell size). A fourth objective on the same
+``size(x)`` the cluster's length in metres (cells x cell size). A fifth objective on the same
 core, the distance advantage, is :mod:`explore.baselines.distance_advantage`.
 
 Every policy reads ``belief [B, H, W]``, ``pose [B, 3]`` and ``collided [B, 1]`` (see
@@ -67,8 +69,10 @@ from tensordict.nn import TensorDictModuleBase
 from explore.baselines.motion_rows import (
     DISTANCE_ADVANTAGE,
     EXPLORE_LITE,
+    GAIN_RATE,
     INFO_GAIN,
     NEAREST,
+    OBJECTIVE_WEIGHTS,
     PlannerConfig,
     RowMemo,
     RowState,
@@ -159,6 +163,20 @@ class InfoGainFrontierSettings(NearestFrontierSettings, GainPriorSettings):
 
 
 @dataclass
+class GainRateSettings(NearestFrontierSettings, GainPriorSettings):
+    """Settings of :class:`GainRatePlanner`."""
+
+    path_offset_m: float = 2.0
+    """added to the path length before dividing, m: the cost of the look at a cluster next to
+    the robot (keeps ``I(x) / L(x)`` from going to infinity there)"""
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        GainPriorSettings.__post_init__(self)
+        check_at_least(self, 0.01, "path_offset_m")
+
+
+@dataclass
 class ExploreLiteSettings(MotionPlannerSettings):
     """Settings of :class:`ExploreLitePlanner` (ROS explore_lite's cost and defaults); its
     smallest cluster follows from ``min_frontier_size_m``."""
@@ -212,10 +230,8 @@ class MotionFrontierPlanner(TensorDictModuleBase):
         self.min_cluster_cells = min_cluster_cells
         self.tables = search_tables(params)
         view_range = params.laser_range_cells - settings.view_margin_m * params.cells_per_m
-        lambda_, potential_scale, gain_scale, advantage_weight, gain_weight = (
-            self._objective_weights()
-        )
-        if self.reads_free_prior and not self._counts_gain(gain_weight):
+        weights = {**dict.fromkeys(OBJECTIVE_WEIGHTS, 0.0), **self._objective_weights()}
+        if self.reads_free_prior and not self._counts_gain(weights["gain_weight"]):
             raise ValueError(
                 f"reads_free_prior=True: {type(self).__name__} has no gain term to weigh"
             )
@@ -223,11 +239,7 @@ class MotionFrontierPlanner(TensorDictModuleBase):
             objective=self.objective,
             cell_m=float(params.cell_size_m),
             range_cells=float(params.laser_range_cells),
-            lambda_=float(lambda_),
-            potential_scale=float(potential_scale),
-            gain_scale=float(gain_scale),
-            advantage_weight=float(advantage_weight),
-            gain_weight=float(gain_weight),
+            **{name: float(value) for name, value in weights.items()},
             search=SearchConfig(
                 view_range2=float(view_range**2),
                 offset=float(heuristic_offset(view_range)),
@@ -247,14 +259,13 @@ class MotionFrontierPlanner(TensorDictModuleBase):
         # each stepping thread's search scratch (over_rows), by thread id, and its next stamp
         self._scratch: dict[int, tuple[ThreadScratch, list[int]]] = {}
 
-    def _objective_weights(self) -> tuple[float, float, float, float, float]:
-        """``(lambda_, potential_scale, gain_scale, advantage_weight, gain_weight)`` of the
-        objective."""
-        return 0.0, 0.0, 0.0, 0.0, 0.0
+    def _objective_weights(self) -> dict[str, float]:
+        """The objective's weights, by name (:data:`OBJECTIVE_WEIGHTS`; those not given are 0)."""
+        return {}
 
     def _counts_gain(self, gain_weight: float) -> bool:
         """Whether the objective has the gain term ``I(x)``."""
-        return self.objective == INFO_GAIN or (
+        return self.objective in (INFO_GAIN, GAIN_RATE) or (
             self.objective == DISTANCE_ADVANTAGE and gain_weight > 0
         )
 
@@ -390,8 +401,29 @@ class InfoGainFrontierPlanner(NearestFrontierPlanner):
         self.lambda_ = settings.lambda_
         super().__init__(params, settings)
 
-    def _objective_weights(self) -> tuple[float, float, float, float, float]:
-        return self.lambda_, 0.0, 0.0, 0.0, 0.0
+    def _objective_weights(self) -> dict[str, float]:
+        return {"lambda_": self.lambda_}
+
+
+class GainRatePlanner(NearestFrontierPlanner):
+    """The cluster maximising the expected new area per metre of path,
+    ``I(x) / (L(x) + path_offset_m)`` (the gain front-loaded, for a fixed step budget), then
+    the nearest of its viewing poses.
+
+    Args:
+        params: as :class:`MotionFrontierPlanner`.
+        settings: :class:`GainRateSettings` (None: the defaults).
+    """
+
+    objective = GAIN_RATE
+
+    def __init__(self, params: SimParams, settings: GainRateSettings | None = None) -> None:
+        settings = GainRateSettings() if settings is None else settings
+        self.path_offset_m = settings.path_offset_m
+        super().__init__(params, settings)
+
+    def _objective_weights(self) -> dict[str, float]:
+        return {"path_offset_m": self.path_offset_m}
 
 
 class ExploreLitePlanner(MotionFrontierPlanner):
@@ -414,5 +446,5 @@ class ExploreLitePlanner(MotionFrontierPlanner):
         cells = max(1, math.ceil(settings.min_frontier_size_m * params.cells_per_m - 1e-9))
         super().__init__(params, settings, cells)
 
-    def _objective_weights(self) -> tuple[float, float, float, float, float]:
-        return 0.0, self.potential_scale, self.gain_scale, 0.0, 0.0
+    def _objective_weights(self) -> dict[str, float]:
+        return {"potential_scale": self.potential_scale, "gain_scale": self.gain_scale}

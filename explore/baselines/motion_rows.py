@@ -53,11 +53,25 @@ DISTANCE_ADVANTAGE = 3
 ``D(x)`` the mean geodesic distance from the cluster to the other clusters (the distance
 advantage)."""
 
+GAIN_RATE = 4
+"""Objective: the cluster maximising ``I(x) / (L(x) + path_offset_m)``, the expected new area
+per metre of path."""
+
 MAX_PLAN = 1024
 """Longest plan a row keeps, actions."""
 _MEMO_SOURCES = 4096  # target cells a row's memo holds at most
 _MEMO_CELLS = 16384  # geodesic field cells a row's memo holds at most
 _MEMO_CASTS = 64  # laser casts (cast_view) a row's memo holds at most
+
+OBJECTIVE_WEIGHTS = (
+    "lambda_",
+    "potential_scale",
+    "gain_scale",
+    "advantage_weight",
+    "gain_weight",
+    "path_offset_m",
+)
+"""The weights of the objectives in :class:`PlannerConfig` (0 where an objective has none)."""
 
 # what _targets found
 _FOUND = 0  # target cells, their field opened
@@ -70,12 +84,12 @@ class PlannerConfig(NamedTuple):
     """A planner's constants, from its settings and the simulator parameters.
 
     Attributes:
-        objective: :data:`NEAREST`, :data:`INFO_GAIN`, :data:`EXPLORE_LITE` or
-            :data:`DISTANCE_ADVANTAGE`.
+        objective: :data:`NEAREST`, :data:`INFO_GAIN`, :data:`EXPLORE_LITE`,
+            :data:`DISTANCE_ADVANTAGE` or :data:`GAIN_RATE`.
         cell_m: cell size, m.
         range_cells: laser range, cells.
-        lambda_, potential_scale, gain_scale, advantage_weight, gain_weight: the objective's
-            weights.
+        lambda_, potential_scale, gain_scale, advantage_weight, gain_weight, path_offset_m:
+            the objective's weights (:data:`OBJECTIVE_WEIGHTS`).
         search: the bounds of each :func:`~explore.baselines.motion_search.pose_search`.
         margin: the env's occupied margin, cells (padded position = pose + margin).
         window: half side of the box around the robot whose layers a step may change, cells.
@@ -94,6 +108,7 @@ class PlannerConfig(NamedTuple):
     gain_scale: float
     advantage_weight: float
     gain_weight: float
+    path_offset_m: float
     search: SearchConfig
     margin: int
     window: int
@@ -316,6 +331,9 @@ def _choose(
         if config.objective == INFO_GAIN:
             gain_m2 = _expected_gain_m2(belief, prior, near, range_cells, cell_m)
             score = gain_m2 - config.lambda_ * length_m  # the reference paper's eq. 1
+        elif config.objective == GAIN_RATE:
+            gain_m2 = _expected_gain_m2(belief, prior, near, range_cells, cell_m)
+            score = gain_m2 / (length_m + config.path_offset_m)
         elif config.objective == EXPLORE_LITE:
             size_m = (starts[k + 1] - starts[k]) * cell_m
             score = -(config.potential_scale * length_m - config.gain_scale * size_m)
