@@ -130,3 +130,14 @@ def test_with_free_prior_is_one_policy_that_resets_both():
     assert FREE_PRIOR_KEY in td.keys()
     policy.reset()
     assert bool((policy.prior._age >= 5).all()) and bool(planner._state.reset.all())
+
+
+def test_clusters_expected_to_reveal_too_little_are_left_out_of_the_nearest_choice():
+    nearest = PLANNERS.build("nearest_frontier", PARAMS)
+    east = columns_driven(nearest, open_corridor(prior_west=1.0, prior_east=0.0), steps=12)
+    filtered = PLANNERS.build(
+        "nearest_frontier", PARAMS, reads_free_prior=True, min_expected_gain_m2=1.0
+    )
+    west = columns_driven(filtered, open_corridor(prior_west=1.0, prior_east=0.0), steps=12)
+    assert east.min() >= START_COL and east.max() > START_COL + 40
+    assert west.max() <= START_COL and west.min() < START_COL - 40

@@ -16,18 +16,14 @@ real moves.
 
 from dataclasses import dataclass
 
-from explore.baselines.motion_planners import (
-    GainPriorSettings,
-    NearestFrontierPlanner,
-    NearestFrontierSettings,
-)
+from explore.baselines.motion_planners import NearestFrontierPlanner, NearestFrontierSettings
 from explore.baselines.motion_rows import DISTANCE_ADVANTAGE
 from explore.baselines.settings_checks import check_at_least
 from explore.sim.params import SimParams
 
 
 @dataclass
-class DistanceAdvantageSettings(NearestFrontierSettings, GainPriorSettings):
+class DistanceAdvantageSettings(NearestFrontierSettings):
     """Settings of :class:`DistanceAdvantagePlanner`."""
 
     advantage_weight: float = 1.0
@@ -39,7 +35,6 @@ class DistanceAdvantageSettings(NearestFrontierSettings, GainPriorSettings):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        GainPriorSettings.__post_init__(self)
         check_at_least(self, 0, "advantage_weight", "gain_weight")
 
 

@@ -122,8 +122,8 @@ class MotionPlannerSettings:
 
 @dataclass
 class GainPriorSettings:
-    """The settings of the rules with a gain term ``I(x)`` (information gain, distance
-    advantage with ``gain_weight``) for a prior over the unseen map."""
+    """The settings of the expected new area ``I(x)`` of a cluster and the prior it counts
+    (the rules with a gain term, and any rule with ``min_expected_gain_m2``)."""
 
     reads_free_prior: bool = False
     """``I(x)`` counts each unknown cell's probability of free, read from
@@ -132,13 +132,17 @@ class GainPriorSettings:
     counts 1"""
     prior_every_k_steps: int = 10
     """steps between two predictions of a row's map by that predictor"""
+    min_expected_gain_m2: float = 0.0
+    """clusters whose expected new area ``I(x)`` is under this are left out of the choice
+    (unless every cluster is), m^2; 0: none is"""
 
     def __post_init__(self) -> None:
         check_at_least(self, 1, "prior_every_k_steps")
+        check_at_least(self, 0, "min_expected_gain_m2")
 
 
 @dataclass
-class NearestFrontierSettings(MotionPlannerSettings):
+class NearestFrontierSettings(MotionPlannerSettings, GainPriorSettings):
     """Settings of :class:`NearestFrontierPlanner`."""
 
     min_cluster_cells: int = 8
@@ -146,11 +150,12 @@ class NearestFrontierSettings(MotionPlannerSettings):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        GainPriorSettings.__post_init__(self)
         check_at_least(self, 1, "min_cluster_cells")
 
 
 @dataclass
-class InfoGainFrontierSettings(NearestFrontierSettings, GainPriorSettings):
+class InfoGainFrontierSettings(NearestFrontierSettings):
     """Settings of :class:`InfoGainFrontierPlanner`."""
 
     lambda_: float = 4.0
@@ -158,12 +163,11 @@ class InfoGainFrontierSettings(NearestFrontierSettings, GainPriorSettings):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        GainPriorSettings.__post_init__(self)
         check_at_least(self, 0, "lambda_")
 
 
 @dataclass
-class GainRateSettings(NearestFrontierSettings, GainPriorSettings):
+class GainRateSettings(NearestFrontierSettings):
     """Settings of :class:`GainRatePlanner`."""
 
     path_offset_m: float = 2.0
@@ -172,7 +176,6 @@ class GainRateSettings(NearestFrontierSettings, GainPriorSettings):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        GainPriorSettings.__post_init__(self)
         check_at_least(self, 0.01, "path_offset_m")
 
 
@@ -219,9 +222,9 @@ class MotionFrontierPlanner(TensorDictModuleBase):
                 f"{params.laser_range_m} m"
             )
         self.in_keys = [BELIEF_KEY, POSE_KEY, COLLIDED_KEY]
-        self.reads_free_prior = (
-            isinstance(settings, GainPriorSettings) and settings.reads_free_prior
-        )
+        # ExploreLite's settings have none of the gain's
+        gain = settings if isinstance(settings, GainPriorSettings) else GainPriorSettings()
+        self.reads_free_prior = gain.reads_free_prior
         if self.reads_free_prior:
             self.in_keys.append(FREE_PRIOR_KEY)
         self.out_keys = ["action"]
@@ -231,9 +234,11 @@ class MotionFrontierPlanner(TensorDictModuleBase):
         self.tables = search_tables(params)
         view_range = params.laser_range_cells - settings.view_margin_m * params.cells_per_m
         weights = {**dict.fromkeys(OBJECTIVE_WEIGHTS, 0.0), **self._objective_weights()}
-        if self.reads_free_prior and not self._counts_gain(weights["gain_weight"]):
+        min_gain_m2 = gain.min_expected_gain_m2
+        if self.reads_free_prior and not (min_gain_m2 > 0 or self._counts_gain(weights)):
             raise ValueError(
-                f"reads_free_prior=True: {type(self).__name__} has no gain term to weigh"
+                f"reads_free_prior=True: {type(self).__name__} has no gain term to weigh "
+                "(and min_expected_gain_m2 is 0)"
             )
         self._config = PlannerConfig(
             objective=self.objective,
@@ -253,6 +258,7 @@ class MotionFrontierPlanner(TensorDictModuleBase):
             timeout=int(settings.timeout_steps),
             forgive_cells=math.ceil(settings.forgive_m2 / params.cell_area_m2),
             min_gain=int(settings.min_gain_cells),
+            min_expected_m2=float(min_gain_m2),
         )
         self._state: RowState | None = None
         self._memo: RowMemo | None = None
@@ -263,10 +269,10 @@ class MotionFrontierPlanner(TensorDictModuleBase):
         """The objective's weights, by name (:data:`OBJECTIVE_WEIGHTS`; those not given are 0)."""
         return {}
 
-    def _counts_gain(self, gain_weight: float) -> bool:
-        """Whether the objective has the gain term ``I(x)``."""
+    def _counts_gain(self, weights: dict[str, float]) -> bool:
+        """Whether the objective with ``weights`` has the gain term ``I(x)``."""
         return self.objective in (INFO_GAIN, GAIN_RATE) or (
-            self.objective == DISTANCE_ADVANTAGE and gain_weight > 0
+            self.objective == DISTANCE_ADVANTAGE and weights["gain_weight"] > 0
         )
 
     def _free_prior(self, tensordict: TensorDictBase, shape: torch.Size) -> np.ndarray:

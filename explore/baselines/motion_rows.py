@@ -98,6 +98,8 @@ class PlannerConfig(NamedTuple):
         timeout: progress timeout, steps past the plan's length.
         forgive_cells: known cells the map must have grown by before a forgiveness.
         min_gain: unknown cells a viewing pose should reveal.
+        min_expected_m2: clusters whose expected new area is under this are left out of the
+            choice (unless every cluster is), m^2.
     """
 
     objective: int
@@ -117,6 +119,7 @@ class PlannerConfig(NamedTuple):
     timeout: int
     forgive_cells: int
     min_gain: int
+    min_expected_m2: float
 
 
 class RowState(NamedTuple):
@@ -306,6 +309,38 @@ def _expected_gain_m2(
 
 
 @numba.njit(cache=True, nogil=True)
+def _clusters_worth_a_visit(
+    belief: np.ndarray,
+    prior: np.ndarray,
+    cells: np.ndarray,
+    starts: np.ndarray,
+    config: PlannerConfig,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The clusters (``cells``, ``starts`` as :func:`label_clusters` gives them) whose expected
+    new area within laser range of their middle cell (:func:`_expected_gain_m2`) is at least
+    ``config.min_expected_m2``; all of them when none is."""
+    num = starts.shape[0] - 1
+    keep = np.zeros(num, dtype=np.bool_)
+    for k in range(num):
+        middle = cells[(starts[k] + starts[k + 1]) // 2]
+        gain_m2 = _expected_gain_m2(belief, prior, middle, config.range_cells, config.cell_m)
+        keep[k] = gain_m2 >= config.min_expected_m2
+    if not keep.any():
+        return cells, starts
+    out_cells = np.empty_like(cells)
+    out_starts = np.zeros(int(keep.sum()) + 1, dtype=starts.dtype)
+    n, j = 0, 0
+    for k in range(num):
+        if keep[k]:
+            size = starts[k + 1] - starts[k]
+            out_cells[n : n + size] = cells[starts[k] : starts[k + 1]]
+            n += size
+            j += 1
+            out_starts[j] = n
+    return out_cells[:n], out_starts
+
+
+@numba.njit(cache=True, nogil=True)
 def _choose(
     belief: np.ndarray,
     prior: np.ndarray,
@@ -442,6 +477,13 @@ def _commit(
 
 
 @numba.njit(cache=True, nogil=True)
+def _uses_memo(config: PlannerConfig) -> bool:
+    """Whether a row's search may be kept for the next (:data:`NEAREST` over every cluster:
+    its targets depend on the layers alone)."""
+    return config.objective == NEAREST and config.min_expected_m2 == 0
+
+
+@numba.njit(cache=True, nogil=True)
 def _targets(
     b: int,
     belief: np.ndarray,
@@ -458,7 +500,7 @@ def _targets(
     ``(what was found: _FOUND, _FORGIVEN, _NONE_LEFT or _UNREACHABLE; [S] int64 sorted target
     cells; the next stamp)``."""
     nothing = np.empty(0, dtype=np.int64)
-    if config.objective == NEAREST and memo.valid[b]:
+    if _uses_memo(config) and memo.valid[b]:
         sources = memo.sources[b, : memo.count[b]].copy()
         field_restore(robot[0], memo.cells[b], memo.dist[b], memo.meta[b], scratch.field)
         return _FOUND, sources, stamp
@@ -483,6 +525,8 @@ def _targets(
             memo.valid[b] = False
             return _FORGIVEN, nothing, stamp
         return _NONE_LEFT, nothing, stamp
+    if config.min_expected_m2 > 0:
+        cells, starts = _clusters_worth_a_visit(belief, prior, cells, starts, config)
     if config.objective == NEAREST:
         sources = np.sort(cells)
     else:
@@ -603,7 +647,7 @@ def _replan(
     act = TURN_LEFT
     tries = 0
     while tries < config.max_tries:
-        use_memo = config.objective == NEAREST and memo.valid[b]
+        use_memo = _uses_memo(config) and memo.valid[b]
         found, sources, stamp = _targets(
             b, belief, prior, robot, state, memo, config, scratch, stamp
         )
@@ -617,7 +661,7 @@ def _replan(
         actions, positions, headings, u, stamp = _search(
             b, belief, pos, heading, sources, use_memo, state, memo, tables, config, scratch, stamp
         )
-        if config.objective == NEAREST:
+        if _uses_memo(config):
             _remember(b, sources, memo, scratch, stamp)
         count = actions.shape[0]
         if count == 0 or count > state.plan.shape[1]:
