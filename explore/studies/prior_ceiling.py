@@ -17,7 +17,8 @@ laser range of a frontier cluster, :mod:`explore.baselines.motion_planners`), wr
 
 Every run is on the same maps and starts as ``eval.py`` (the ``configs/eval.yaml`` overrides
 given), next to ``--reference`` (``nearest_frontier``), with the paired AUC difference per
-house-size tercile. The table goes to stdout, the figures to ``--out``.
+house-size tercile; a second table gives what each prior adds to its rule (paired against the
+rule with no prior). The tables go to stdout, the figures to ``--out``.
 """
 
 import argparse
@@ -117,6 +118,37 @@ def markdown(summaries: dict, paired: dict, seconds: dict, reference: str, steps
     return "\n".join(lines) + "\n"
 
 
+def prior_gains(metrics: dict, runs: dict, terciles: list[str]) -> dict:
+    """For each rule, what each prior adds to it: :func:`paired_differences` of its runs with
+    a prior against its ``belief`` run, ``{rule: {prior run: {group: {metric: ...}}}}``."""
+    out = {}
+    for run, (name, values, prior) in runs.items():
+        base = label(name, values, "belief")
+        if prior == "belief" or base not in metrics:
+            continue
+        pair = {base: metrics[base], run: metrics[run]}
+        out.setdefault(base, {}).update(paired_differences(pair, base, terciles))
+    return out
+
+
+def gains_markdown(gains: dict) -> str:
+    """One row per (rule, prior): the paired AUC difference against the rule without a prior,
+    over all houses and by tercile, with 95% intervals."""
+    lines = [
+        "| rule | prior | all | small | medium | large |",
+        "|---|---|---|---|---|---|",
+    ]
+    for base, runs in gains.items():
+        for run, groups in runs.items():
+            cells = []
+            for group in ("all", "small", "medium", "large"):
+                d = groups[group]["auc"]
+                cells.append(f"{d['mean']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}]")
+            prior = run[run.rindex("(") + 1 : -1]
+            lines.append(f"| {base.rsplit(' (', 1)[0]} | {prior} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--rule", action="append", required=True, help="name[:key=value,...]")
@@ -150,10 +182,13 @@ def main(argv: list[str] | None = None) -> dict:
         summaries[run] = summarise(metrics[run], terciles)
     reference = label(args.reference, {}, "belief")
     paired = paired_differences(metrics, reference, terciles)
-    table = markdown(summaries, paired, seconds, reference, cfg.steps)
-    print(table)
+    gains = prior_gains(metrics, runs, terciles)
+    print(markdown(summaries, paired, seconds, reference, cfg.steps))
+    print(gains_markdown(gains))
     figures = {
         "maps": list(maps.names),
+        "terciles": terciles,
+        "prior_gains": gains,
         "summaries": summaries,
         "paired": paired,
         "seconds": seconds,

@@ -44,4 +44,9 @@ def test_every_rule_runs_with_every_prior_beside_the_reference(tmp_path, capsys)
         assert [f"{rule} ({p})" in runs for p in ("belief", "predicted", "oracle")] == [True] * 3
     assert set(figures["paired"]) == set(runs[1:])
     assert all(len(v) == 3 for v in figures["auc_per_map"].values())
-    assert "| info_gain_frontier (oracle) |" in capsys.readouterr().out
+    gains = figures["prior_gains"]["info_gain_frontier (belief)"]
+    assert set(gains) == {"info_gain_frontier (predicted)", "info_gain_frontier (oracle)"}
+    assert len(figures["terciles"]) == 3
+    printed = capsys.readouterr().out
+    assert "| info_gain_frontier (oracle) |" in printed
+    assert "| distance_advantage[gain_weight=0.5] | oracle |" in printed
