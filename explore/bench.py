@@ -15,7 +15,10 @@ Figures (one JSON object on stdout, progress on stderr):
   ``full_env_frontier_field`` the same with the FrontierFieldTransform and its progress reward,
   ``full_env_planner_hint`` with the PlannerHintTransform too (its default planner,
   ``greedy_frontier``), ``full_env_nearest_hint`` with ``nearest_frontier`` as the hint's
-  planner (the shipped ``dqn_houseexpo``'s observation).
+  planner (the shipped ``dqn_houseexpo``'s observation);
+  ``full_env_map_prediction_every_10_staggered`` the frontier field's env with the
+  MapPredictionTransform too (``predicted_map``, not observed), every row predicted again once
+  every 10 steps, the rows taking turns (about B / 10 rows a step).
 * ``gym_vector``: the gymnasium vector env (:class:`~explore.envs.gym_vector.
   GridExplorerVectorEnv`, numpy in and out, same-step autoreset) at B=256 beside the TorchRL env
   it steps (``torchrl_steps_per_s``: its ``torchrl_env``, the composed training env with the
@@ -142,6 +145,12 @@ FIELD_OVERRIDES = ["env.frontier_field.enabled=true", "env.frontier_field.progre
 HINT_OVERRIDES = [*FIELD_OVERRIDES, "env.planner_hint.enabled=true"]
 #: and the hint of the planner over real moves (the shipped dqn_houseexpo's observation)
 NEAREST_HINT_OVERRIDES = [*HINT_OVERRIDES, "env.planner_hint.planner=nearest_frontier"]
+#: the frontier field's env and the map prediction, each row refreshed once every 10 steps in turn
+PREDICTION_OVERRIDES = [
+    *FIELD_OVERRIDES,
+    "env.map_prediction.enabled=true",
+    "env.map_prediction.every_k_steps=10",
+]
 
 
 def bench_full_env(num: int, steps: int, device: str, overrides: tuple[str, ...] = ()) -> dict:
@@ -304,6 +313,10 @@ def main(argv: list[str] | None = None) -> dict:
         },
         "full_env_nearest_hint": {
             d: bench_full_env(args.full_env_batch, steps, d, tuple(NEAREST_HINT_OVERRIDES))
+            for d in devices
+        },
+        "full_env_map_prediction_every_10_staggered": {
+            d: bench_full_env(args.full_env_batch, steps, d, tuple(PREDICTION_OVERRIDES))
             for d in devices
         },
         "gym_vector": {d: bench_gym_vector(maps, args.full_env_batch, steps, d) for d in devices},

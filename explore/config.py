@@ -10,9 +10,10 @@ them: ``train.py``, ``eval.py``, :mod:`explore.agents.checkpoint` and the bench 
 Each numeric range (and each set of choices) is declared once, in the field's metadata
 (:func:`ranged`, :func:`one_of`); the values the simulator and the transforms check in their own
 constructors (``env.sim``: :class:`~explore.sim.params.SimParams`; the transforms' nodes
-``env.global_map``, ``env.frontier_field``, ``env.planner_hint``, ``env.apf``, made from their
-settings dataclasses in :data:`explore.transforms.TRANSFORMS`; ``baselines``) are checked by
-building those objects once.
+``env.global_map``, ``env.frontier_field``, ``env.planner_hint``, ``env.apf`` and
+``env.map_prediction`` (registered by :mod:`explore.prediction`, imported here for it), made from
+their settings dataclasses in :data:`explore.transforms.TRANSFORMS`; ``baselines``) are checked
+by building those objects once.
 :func:`validate_train_config` and :func:`validate_eval_config` list every problem, one line
 each; :class:`CheckConfig` runs them when Hydra has composed the config, before it creates the
 run directory. :func:`upgrade_config` reads the config stored in an older checkpoint.
@@ -36,6 +37,7 @@ from explore.agents.qnet import QNetSettings
 from explore.baselines import PLANNERS
 from explore.maps import SOURCES
 from explore.maps.houseexpo import GET_HOUSEEXPO, ID_LISTS, read_ids
+from explore.prediction import SHIPPED_WEIGHTS  # noqa: F401  (the import registers map_prediction)
 from explore.registry import Entry
 from explore.sim.kernels import KERNELS
 from explore.sim.params import SimParams

@@ -22,6 +22,7 @@ def test_bench_stdout_is_json_alone(tmp_path):
     assert base["steps_per_s"] > 0
     assert base["partial_reset_own_ms"] > 0
     assert {"full_env", "full_env_frontier_field", "full_env_planner_hint"} <= report.keys()
+    assert report["full_env_map_prediction_every_10_staggered"]["cpu"]["steps_per_s"] > 0
     gym_vector = report["gym_vector"]["cpu"]  # the gymnasium vector env beside its TorchRL env
     assert gym_vector["steps_per_s"] > 0 and gym_vector["torchrl_steps_per_s"] > 0
     assert gym_vector["ratio"] == pytest.approx(

@@ -161,6 +161,11 @@ TRANSFORM_SETTINGS_SINCE = {
     "env.apf.obstacle_radius_m",
     "env.apf.connectivity",
     "env.global_map.connectivity",
+    "env.map_prediction.enabled",
+    "env.map_prediction.weights",
+    "env.map_prediction.size",
+    "env.map_prediction.refresh",
+    "env.map_prediction.every_k_steps",
 }
 
 

@@ -12,9 +12,11 @@ from tensordict import TensorDict
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs, step_mdp
 
+from explore.config import validate_train_config
 from explore.contract import FREE, NUM_ACTIONS, OCCUPIED, UNKNOWN
 from explore.envs import GridExplorerEnv
 from explore.maps import procedural_mapset
+from explore.pipeline import make_env
 from explore.prediction import (
     MapPredictionSettings,
     MapPredictionTransform,
@@ -24,13 +26,15 @@ from explore.prediction import (
 )
 from explore.prediction.__main__ import config_of
 from explore.prediction.dataset import CoarsePairs
-from explore.prediction.encoding import pixel_counts, target_free
+from explore.prediction.encoding import input_features, pad_grid, pixel_counts, target_free
 from explore.prediction.houses import HouseSettings, split_ids
+from explore.prediction.model import fold_batch_norm
 from explore.prediction.rollouts import RolloutSettings, rollout_pairs
 from explore.prediction.scoring import PRIORS, ScoreSums, score, scored_cells
 from explore.prediction.stages import PredictionConfig
 from explore.prediction.training import TrainSettings, train, validation_loss
 from explore.sim import SimParams
+from explore.sim.frontier import frontier_mask
 
 U, F, W = UNKNOWN, FREE, OCCUPIED  # W: a wall
 TINY_NET = PredictorSettings(cells_per_pixel=4, widths=[4, 8])
@@ -198,7 +202,7 @@ def test_transform_state_lives_in_buffers(maps):
     env = TransformedEnv(GridExplorerEnv(maps, batch_size=2, seed=0), _transform())
     env.reset()
     buffers = dict(env.transform.named_buffers())
-    assert {"_image_state", "_counts", "_age"} <= set(buffers)
+    assert {"_image_state", "_counts", "_steps"} <= set(buffers)
 
 
 def _run(env, actions):
@@ -253,26 +257,129 @@ def test_refresh_changed_gives_the_same_images_as_always(maps):
         torch.testing.assert_close(a, b)
 
 
-def test_refresh_every_k_steps_keeps_the_image_between_refreshes(maps):
-    actions = _actions(6, 2)
-    always, beliefs = _run(TransformedEnv(GridExplorerEnv(maps, 2, seed=1), _transform()), actions)
-    every3, _ = _run(
-        TransformedEnv(GridExplorerEnv(maps, 2, seed=1), _transform(every_k_steps=3)), actions
+def _count_predicted_rows(transform: MapPredictionTransform) -> list[int]:
+    """The number of rows of each call of the transform's prediction, as they happen."""
+    calls = []
+    predict = transform._predict
+
+    def recorded(belief, counts):
+        calls.append(belief.shape[0])
+        return predict(belief, counts)
+
+    transform._predict = recorded
+    return calls
+
+
+@pytest.mark.parametrize("refresh", ["always", "changed"])
+def test_refresh_every_k_steps_refreshes_each_row_once_in_k_steps_in_turn(maps, refresh):
+    batch, k, steps = 5, 3, 7
+    actions = _actions(steps, batch)
+    always, beliefs = _run(
+        TransformedEnv(GridExplorerEnv(maps, batch, seed=1), _transform()), actions
     )
-    for step in range(7):
-        expected = always[3 * (step // 3)]
-        torch.testing.assert_close(every3[step], expected)
-    assert not torch.equal(beliefs[0], beliefs[2])
+    transform = _transform(every_k_steps=k, refresh=refresh)
+    calls = _count_predicted_rows(transform)
+    staggered, _ = _run(TransformedEnv(GridExplorerEnv(maps, batch, seed=1), transform), actions)
+    for step in range(steps + 1):
+        for row in range(batch):
+            # its last turn: the latest step t <= step with t % k == row % k, else the reset
+            turns = [t for t in range(1, step + 1) if t % k == row % k]
+            last = turns[-1] if turns else 0
+            torch.testing.assert_close(staggered[step][row], always[last][row])
+    # the reset predicts every row, then each step the rows whose turn it is (changed: of them,
+    # those whose belief changed)
+    due = [len(range(t % k, batch, k)) for t in range(1, steps + 1)]
+    if refresh == "always":
+        assert calls == [batch, *due]
+    else:
+        assert calls[0] == batch and sum(calls[1:]) <= sum(due)
+    assert not torch.equal(beliefs[1], beliefs[3])
 
 
-def test_transform_on_a_bare_tensordict_matches_predict_free(pairs):
-    belief = pairs[0].belief[:2, :128, :128].contiguous()
+def test_a_reset_row_is_predicted_at_once(maps):
+    batch = 3
+    transform = _transform(every_k_steps=5)
+    env = TransformedEnv(GridExplorerEnv(maps, batch, seed=2), transform)
+    td = env.reset()
+    for action in _actions(4, batch):
+        td = step_mdp(env.step(td.set("action", action)))
+    before = td["predicted_map"].clone()
+    flags = torch.tensor([[False], [True], [False]])
+    td = env.reset(td.set("_reset", flags))
+    fresh = transform.forward(td.select("belief", "pose").clone())["predicted_map"]
+    torch.testing.assert_close(td["predicted_map"][1], fresh[1])
+    assert not torch.equal(before[1], td["predicted_map"][1])
+    assert torch.equal(before[[0, 2]], td["predicted_map"][[0, 2]])
+
+
+def _random_batch_norm_net() -> MapPredictor:
+    """A small predictor whose BatchNorms hold trained-like statistics and affine weights."""
+    torch.manual_seed(1)
+    model = MapPredictor(PredictorSettings(widths=[4, 8, 16]))
+    for layer in model.modules():
+        if isinstance(layer, torch.nn.BatchNorm2d):
+            layer.running_mean.uniform_(-1, 1)
+            layer.running_var.uniform_(0.2, 3)
+            layer.weight.data.uniform_(0.5, 2)
+            layer.bias.data.uniform_(-1, 1)
+    return model.eval()
+
+
+def test_folding_batch_norm_keeps_the_logits(pairs):
+    model = _random_batch_norm_net()
+    folded = fold_batch_norm(model)
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in folded.modules())
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules())  # a copy
+    counts = pixel_counts(pairs[0].belief, 4, model.stride)
+    features = input_features(counts, 4).contiguous(memory_format=torch.channels_last)
+    with torch.no_grad():
+        torch.testing.assert_close(folded(features), model(features), rtol=1e-4, atol=1e-5)
+
+
+def test_pixel_counts_equal_the_sum_over_each_pixels_cells(pairs):
+    belief = pairs[0].belief[:, :90, :75].contiguous()
+    for c in (3, 4):
+        padded = pad_grid(belief, c, 2)
+        num, height, width = padded.shape
+        layers = (padded == F, padded == W, frontier_mask(padded))
+        expected = torch.stack(
+            [m.view(num, height // c, c, width // c, c).sum((2, 4)) for m in layers], 1
+        )
+        assert torch.equal(pixel_counts(belief, c, 2), expected.to(torch.uint8))
+
+
+@pytest.mark.parametrize("crop", [(128, 128), (120, 100)])
+def test_transform_on_a_bare_tensordict_matches_predict_free(pairs, crop):
+    # predict_free of the network as trained, centred on the canvas, averaged per pixel
+    belief = pairs[0].belief[:2, : crop[0], : crop[1]].contiguous()
     td = TensorDict({"belief": belief, "pose": torch.zeros(2, 3)}, batch_size=[2])
-    transform = _transform(size=32)
-    image = transform(td)["predicted_map"]
-    cells = predict_free(transform.predictor, belief)
-    expected = cells.view(2, 32, 4, 32, 4).mean((2, 4))[:, None]
+    model = _random_batch_norm_net()
+    image = MapPredictionTransform(MapPredictionSettings(size=32), model)(td)["predicted_map"]
+    cells = predict_free(model, belief)
+    scale = -(-max(crop) // 32)
+    top, left = (scale * 32 - crop[0]) // 2, (scale * 32 - crop[1]) // 2
+    canvas = torch.nn.functional.pad(
+        cells, (left, scale * 32 - crop[1] - left, top, scale * 32 - crop[0] - top)
+    )
+    expected = canvas.view(2, 32, scale, 32, scale).mean((2, 4))[:, None]
     torch.testing.assert_close(image, expected)
+
+
+def test_map_prediction_composes_into_the_training_env_through_the_config(maps):
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    overrides = ["env.num_envs=2", "env.map_prediction.enabled=true"]
+    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
+        cfg = compose(config_name="train", overrides=overrides)
+        plain = compose(config_name="train", overrides=overrides[:1])
+    validate_train_config(cfg)
+    env = make_env(cfg.env, maps, seed=0)
+    check_env_specs(env)
+    transforms = [t for t in env.transform if isinstance(t, MapPredictionTransform)]
+    assert len(transforms) == 1 and transforms[0].settings == MapPredictionSettings()
+    td = env.reset()
+    assert td["predicted_map"].shape == (2, 1, 64, 64)
+    observation = make_env(plain.env, maps, seed=0).observation_spec["observation"]
+    assert env.observation_spec["observation"] == observation  # not observed
 
 
 def test_predictor_settings_refuse_impossible_values():

@@ -8,7 +8,10 @@ unknown cells of a belief, trained by supervision on simulated (belief, true map
 * :mod:`~explore.prediction.training`: the supervised loop (progress bar, checkpoints, resume);
 * :mod:`~explore.prediction.scoring`: the held-out score against trivial priors;
 * :mod:`~explore.prediction.predict`: :func:`predict_free` for batches of full beliefs;
-* :mod:`~explore.prediction.transform`: :class:`MapPredictionTransform` (``predicted_map``).
+* :mod:`~explore.prediction.transform`: :class:`MapPredictionTransform` (``predicted_map``),
+  registered here in :data:`explore.transforms.TRANSFORMS` as ``map_prediction`` (the
+  ``env.map_prediction`` config node). The line lives here, not in :mod:`explore.transforms`:
+  this package builds on the transforms' common base, so the transforms cannot import it back.
 
 ``python -m explore.prediction`` runs the stages (``configs/predict_train.yaml``).
 """
@@ -20,6 +23,9 @@ from explore.prediction.transform import (
     MapPredictionSettings,
     MapPredictionTransform,
 )
+from explore.transforms import TRANSFORMS
+
+TRANSFORMS.register("map_prediction", MapPredictionTransform.for_env, MapPredictionSettings)
 
 __all__ = [
     "SHIPPED_WEIGHTS",

@@ -51,11 +51,12 @@ def pad_grid(grid: torch.Tensor, cells_per_pixel: int, multiple: int = 1) -> tor
 
 def _block_sum(mask: torch.Tensor, cells_per_pixel: int) -> torch.Tensor:
     """``[B, H, W] bool`` (``H``, ``W`` multiples of ``c``) -> ``[B, H / c, W / c] uint8``
-    cells set per pixel."""
+    cells set per pixel: the sum along each row of ``c`` cells, then down ``c`` rows (two
+    passes over contiguous memory)."""
     num, height, width = mask.shape
     c = cells_per_pixel
-    blocks = mask.view(num, height // c, c, width // c, c).to(torch.uint8)
-    return blocks.sum((2, 4), dtype=torch.uint8)
+    rows = mask.view(num, height, width // c, c).to(torch.uint8).sum(-1, dtype=torch.uint8)
+    return rows.view(num, height // c, c, width // c).sum(2, dtype=torch.uint8)
 
 
 def pixel_counts(belief: torch.Tensor, cells_per_pixel: int, multiple: int = 1) -> torch.Tensor:

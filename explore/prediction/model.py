@@ -6,10 +6,12 @@ fully convolutional: any ``h``, ``w`` that are multiples of :attr:`MapPredictor.
 (:func:`explore.prediction.predict.predict_free` pads for it).
 """
 
+import copy
 from dataclasses import asdict, dataclass, field
 
 import torch
 from torch import nn
+from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from explore.prediction.encoding import NUM_FEATURES
 
@@ -125,3 +127,19 @@ def load_predictor(path, map_location: str | torch.device = "cpu") -> MapPredict
     model = MapPredictor(PredictorSettings(**saved["settings"]))
     model.load_state_dict(saved["state_dict"])
     return model.eval()
+
+
+def fold_batch_norm(model: MapPredictor) -> MapPredictor:
+    """A copy of ``model`` for inference, in eval mode, with each BatchNorm folded into the
+    convolution before it (a conv with a bias, the norm an identity): the same logits to float
+    rounding, fewer passes over the activations. A GroupNorm model is copied as it is. The
+    copy's ``state_dict`` no longer fits :func:`load_predictor`: export the original."""
+    folded = copy.deepcopy(model).eval()
+    if folded.settings.norm != "batch":
+        return folded
+    for block in [*folded.down, *folded.merge]:
+        for index, layer in enumerate(block):
+            if isinstance(layer, nn.BatchNorm2d):
+                block[index - 1] = fuse_conv_bn_eval(block[index - 1], layer)
+                block[index] = nn.Identity()
+    return folded.to(memory_format=torch.channels_last)

@@ -14,9 +14,11 @@ from explore.prediction.model import MapPredictor
 
 
 @torch.no_grad()
-def pixel_probabilities(model: MapPredictor, counts: torch.Tensor, chunk: int = 64):
+def pixel_probabilities(model: MapPredictor, counts: torch.Tensor, chunk: int = 16):
     """``[B, 3, h, w] uint8`` pixel counts (:func:`~explore.prediction.encoding.pixel_counts`,
-    sides multiples of ``model.stride``) -> ``[B, h, w] float32`` probability of free."""
+    sides multiples of ``model.stride``) -> ``[B, h, w] float32`` probability of free, over
+    forward passes of ``chunk`` beliefs (small passes keep the activations in the CPU's
+    caches)."""
     model.eval()
     c = model.settings.cells_per_pixel
     parts = []
@@ -29,13 +31,13 @@ def pixel_probabilities(model: MapPredictor, counts: torch.Tensor, chunk: int = 
     return torch.cat(parts)
 
 
-def predict_free_pixels(model: MapPredictor, belief: torch.Tensor, chunk: int = 64) -> torch.Tensor:
+def predict_free_pixels(model: MapPredictor, belief: torch.Tensor, chunk: int = 16) -> torch.Tensor:
     """Probability of free per pixel of the padded belief.
 
     Args:
         model: the predictor (put in eval mode here).
         belief: ``[B, H, W]`` uint8.
-        chunk: beliefs per forward pass (memory).
+        chunk: beliefs per forward pass (:func:`pixel_probabilities`).
 
     Returns:
         ``[B, h, w]`` float32 in ``[0, 1]``; pixel ``(i, j)`` covers cells
@@ -57,11 +59,10 @@ def pixels_to_cells(pixels: torch.Tensor, shape: tuple[int, int], cells_per_pixe
 def overlay_known(probability: torch.Tensor, belief: torch.Tensor) -> torch.Tensor:
     """``probability`` ``[B, H, W]`` float32 with the known cells of ``belief`` set to what they
     are: 1 for ``FREE``, 0 for ``OCCUPIED``."""
-    known = torch.where(belief == FREE, 1.0, 0.0)
-    return torch.where(belief == UNKNOWN, probability, known)
+    return torch.where(belief == UNKNOWN, probability, belief == FREE)
 
 
-def predict_free(model: MapPredictor, belief: torch.Tensor, chunk: int = 64) -> torch.Tensor:
+def predict_free(model: MapPredictor, belief: torch.Tensor, chunk: int = 16) -> torch.Tensor:
     """Probability that each cell is free: ``[B, H, W]`` uint8 belief -> ``[B, H, W]``
     float32 in ``[0, 1]``; known cells are 1 (free) or 0 (occupied), unknown ones the network's
     prediction upsampled from its pixels (:func:`predict_free_pixels`)."""

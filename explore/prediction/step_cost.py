@@ -4,10 +4,10 @@ base env and the frontier field, at one batch size (random actions, procedural m
     python -m explore.prediction.step_cost [--batch 256] [--steps 4] [--every 10] [--weights PATH]
 
 Prints one line per configuration: the mean seconds of ``env.step`` over ``--steps`` steps
-after two warm-up steps (``--every`` steps for the refresh every ``--every`` steps, so that it
-counts one refresh) and the transform's share (that minus the base env's). Without
-``--weights`` (and without shipped weights) the network is freshly initialised: the cost is
-the same.
+after two warm-up steps and the transform's share (that minus the base env's). The refresh
+every ``--every`` steps refreshes the rows in turn, about ``B / every`` a step, so every step
+costs about the same. Without ``--weights`` (and without shipped weights) the network is freshly
+initialised: the cost is the same.
 """
 
 import argparse
@@ -67,15 +67,16 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
         "+ frontier field": field,
         "+ prediction, every step": MapPredictionSettings(),
         "+ prediction, changed rows": MapPredictionSettings(refresh="changed"),
-        f"+ prediction, every {args.every} steps": MapPredictionSettings(every_k_steps=args.every),
+        f"+ prediction, every {args.every} steps in turn": MapPredictionSettings(
+            every_k_steps=args.every
+        ),
     }
     results = {}
     for name, setting in configurations.items():
         transform = setting
         if isinstance(setting, MapPredictionSettings):
             transform = MapPredictionTransform(setting, predictor)
-        steps = args.every if name.endswith(f"every {args.every} steps") else args.steps
-        results[name] = mean_step_s(env_with(transform), steps)
+        results[name] = mean_step_s(env_with(transform), args.steps)
         extra = results[name] - results["base env"]
         print(f"B={args.batch} {name}: {results[name] * 1e3:.1f} ms/step (+{extra * 1e3:.1f})")
     return results

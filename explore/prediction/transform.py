@@ -10,17 +10,24 @@ cells are 1 (free) or 0 (occupied), unknown ones the prediction of a
 canvas of ``size * s`` cells, ``s = ceil(max(H, W) / size)``, each pixel the mean over its
 ``s x s`` cells (cells of the canvas outside the map count as occupied, 0).
 
-Refresh (the network dominates the cost):
+Refresh (the network dominates the cost): with ``every_k_steps = k``, the rows take turns,
+so that each step costs the same: at the env's ``t``-th step the rows ``i`` with
+``i % k == t % k`` are due (about ``N / k`` rows a step, each row once every ``k`` steps), and
 
-* ``refresh="always"``: every row is predicted again every ``every_k_steps`` steps;
-* ``refresh="changed"``: a row is predicted again when its network input (the belief's pixel
-  counts) changed since its last prediction, at most every ``every_k_steps`` steps;
+* ``refresh="always"``: every due row is predicted again;
+* ``refresh="changed"``: a due row is predicted again only when its network input (the belief's
+  pixel counts) changed since its last prediction (within an episode a belief only gains known
+  cells, so an unchanged input is an unchanged belief and image).
 
-between refreshes a row keeps its last image (registered buffers, so ``.to(device)`` and
-``state_dict()`` carry them); a reset predicts the reset rows. ``forward`` (bare tensordicts,
-replay buffers) always predicts. The transform reads ``belief`` only (``pose`` is checked, as by
-every transform over the key contract, but the global alignment does not use it); it never sees
-the true map.
+Between refreshes a row keeps its last image (registered buffers, so ``.to(device)`` and
+``state_dict()`` carry them); a reset predicts the reset rows at once. ``forward`` (bare
+tensordicts, replay buffers) always predicts. The transform reads ``belief`` only (``pose`` is
+checked, as by every transform over the key contract, but the global alignment does not use it);
+it never sees the true map.
+
+Its image is not part of the Q-network's observation (:attr:`MapPredictionTransform.image_keys`
+is empty): in the composed env (``env.map_prediction.enabled=true``) ``predicted_map`` is one
+more key of the env's output, for planners and studies to read.
 """
 
 from collections.abc import Sequence
@@ -34,9 +41,9 @@ from torchrl.data import Bounded, Composite
 
 from explore.contract import BELIEF_KEY, POSE_KEY, PREDICTED_MAP_KEY
 from explore.prediction.encoding import pixel_counts
-from explore.prediction.model import MapPredictor, load_predictor
+from explore.prediction.model import MapPredictor, fold_batch_norm, load_predictor
 from explore.prediction.predict import overlay_known, pixel_probabilities, pixels_to_cells
-from explore.transforms.common import BeliefImageTransform, BeliefPose
+from explore.transforms.common import BeliefImageTransform, BeliefPose, EnvParts
 
 SHIPPED_WEIGHTS = Path(__file__).parent / "houseexpo_predictor.pt"
 """The predictor trained on HouseExpo's train split (model card beside it)."""
@@ -51,7 +58,8 @@ class MapPredictionSettings:
         weights: the predictor's weights file (None: :data:`SHIPPED_WEIGHTS`).
         size: output side in pixels (the ``global_map`` it aligns with).
         refresh: ``"always"`` or ``"changed"`` (module docstring).
-        every_k_steps: steps between refreshes of a row (1: every step).
+        every_k_steps: steps between refreshes of a row, the rows taking turns (1: every
+            row every step).
     """
 
     weights: str | None = None
@@ -66,6 +74,11 @@ class MapPredictionSettings:
             raise ValueError(
                 f"MapPredictionSettings.refresh must be one of {REFRESH_MODES}, "
                 f"got {self.refresh!r}"
+            )
+        if self.weights is not None and not Path(self.weights).is_file():
+            raise ValueError(
+                f"MapPredictionSettings.weights: no file at {self.weights}; train the predictor "
+                f"with `python -m explore.prediction` or leave it None for the shipped weights"
             )
         if self.every_k_steps < 1:
             raise ValueError(
@@ -115,12 +128,24 @@ class MapPredictionTransform(BeliefImageTransform):
         self.settings = settings or MapPredictionSettings()
         if predictor is None:
             predictor = _load_weights(self.settings.weights)
-        self.predictor = predictor.eval()
+        self.predictor = fold_batch_norm(predictor)
+        """The network in inference form (:func:`~explore.prediction.model.fold_batch_norm`)."""
         self.predictor.requires_grad_(False)
         self._image_state: torch.Tensor | None  # [N, 1, size, size] float32
         self._counts: torch.Tensor | None  # [N, 3, h, w] uint8: the input of that image
-        self._age: torch.Tensor | None  # [N] int64 steps since the row's last prediction
-        self._register_state("_image_state", "_counts", "_age")
+        self._register_state("_image_state", "_counts")
+        self.register_buffer("_steps", torch.zeros((), dtype=torch.int64))
+        """Env steps taken: the clock of the rows' turns."""
+
+    @classmethod
+    def for_env(cls, env: EnvParts, settings: MapPredictionSettings) -> "MapPredictionTransform":
+        """The transform of a composed env (it needs nothing of ``env``)."""
+        return cls(settings)
+
+    @property
+    def image_keys(self) -> list:
+        """None: the Q-network does not observe ``predicted_map`` (module docstring)."""
+        return []
 
     def _settings(self) -> dict:
         s = self.settings
@@ -132,44 +157,41 @@ class MapPredictionTransform(BeliefImageTransform):
         return pixel_counts(belief, predictor.settings.cells_per_pixel, predictor.stride)
 
     def _predict(self, belief: torch.Tensor, counts: torch.Tensor) -> torch.Tensor:
-        """``[N, H, W]`` beliefs and their pixel counts -> ``[N, 1, size, size]`` images."""
-        c = self.predictor.settings.cells_per_pixel
-        pixels = pixel_probabilities(self.predictor, counts)
-        cells = overlay_known(pixels_to_cells(pixels, tuple(belief.shape[-2:]), c), belief)
-        return self._pool(cells)
-
-    def _pool(self, cells: torch.Tensor) -> torch.Tensor:
-        """``[N, H, W]`` cell probabilities -> ``[N, 1, size, size]`` on the global map's
-        canvas (module docstring)."""
-        num, height, width = cells.shape
+        """``[N, H, W]`` beliefs and their pixel counts -> ``[N, 1, size, size]`` images: the
+        cells' probabilities (:func:`~explore.prediction.predict.predict_free`) written onto the
+        global map's canvas, averaged over each pixel's ``s x s`` cells (module docstring)."""
+        num, height, width = belief.shape
         size = self.settings.size
         scale = -(-max(height, width) // size)
         side = scale * size
         top, left = (side - height) // 2, (side - width) // 2
-        canvas = F.pad(cells, (left, side - width - left, top, side - height - top))
+        pixels = pixel_probabilities(self.predictor, counts)
+        cells = pixels_to_cells(pixels, (height, width), self.predictor.settings.cells_per_pixel)
+        canvas = pixels.new_zeros(num, side, side)
+        canvas[:, top : top + height, left : left + width] = overlay_known(cells, belief)
         return F.avg_pool2d(canvas[:, None], scale)
 
     def _fresh(self, belief: torch.Tensor):
         counts = self._counts_of(belief)
-        age = torch.zeros(belief.shape[0], dtype=torch.int64, device=belief.device)
-        return self._predict(belief, counts), counts, age
+        return self._predict(belief, counts), counts
 
     def _refresh(self, belief: torch.Tensor) -> None:
-        """A step: predict again the rows that are due (module docstring)."""
-        self._age += 1
-        due = self._age >= self.settings.every_k_steps
-        if not bool(due.any()):
+        """A step: predict again the rows whose turn it is (module docstring)."""
+        self._steps += 1
+        k = self.settings.every_k_steps
+        rows = torch.arange(belief.shape[0], device=belief.device)[int(self._steps) % k :: k]
+        if not rows.numel():
             return
-        counts = self._counts_of(belief)
+        due = belief[rows]
+        counts = self._counts_of(due)
         if self.settings.refresh == "changed":
-            due &= (counts != self._counts).flatten(1).any(1)
-        rows = due.nonzero().squeeze(1)
+            changed = (counts != self._counts[rows]).flatten(1).any(1).nonzero().squeeze(1)
+            rows, due, counts = rows[changed], due[changed], counts[changed]
         if rows.numel():
-            self._image_state[rows] = self._predict(belief[rows], counts[rows])
-            self._counts[rows] = counts[rows]
-            self._age[rows] = 0
+            self._image_state[rows] = self._predict(due, counts)
+            self._counts[rows] = counts
 
-    _STATE = ("_image_state", "_counts", "_age")
+    _STATE = ("_image_state", "_counts")
 
     def _write(self, tensordict: TensorDictBase, inputs: BeliefPose, image: torch.Tensor):
         """Set ``image`` ``[N, 1, size, size]`` as the out key in the tensordict's batch shape."""
@@ -189,7 +211,7 @@ class MapPredictionTransform(BeliefImageTransform):
         return self._write(tensordict, inputs, self._image_state.clone())
 
     def _step_image(self, tensordict: TensorDictBase, inputs: BeliefPose) -> TensorDictBase:
-        """Refresh the rows the settings say are due (:meth:`_refresh`)."""
+        """Refresh the rows whose turn it is (:meth:`_refresh`)."""
         if self._state_fits(inputs.belief, "_image_state"):
             self._refresh(inputs.belief)
         else:
