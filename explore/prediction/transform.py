@@ -48,6 +48,9 @@ from explore.transforms.common import BeliefImageTransform, BeliefPose, EnvParts
 SHIPPED_WEIGHTS = Path(__file__).parent / "houseexpo_predictor.pt"
 """The predictor trained on HouseExpo's train split (model card beside it)."""
 REFRESH_MODES = ("always", "changed")
+CHUNK_ROWS = 16
+"""Rows predicted together: the temporaries of the network and of the cells stay in the CPU's
+caches."""
 
 
 @dataclass
@@ -153,22 +156,31 @@ class MapPredictionTransform(BeliefImageTransform):
 
     # ----------------------------------------------------------------- images
     def _counts_of(self, belief: torch.Tensor) -> torch.Tensor:
-        predictor = self.predictor
-        return pixel_counts(belief, predictor.settings.cells_per_pixel, predictor.stride)
+        """``[N, H, W]`` beliefs -> ``[N, 3, h, w]`` uint8 pixel counts, the network's input
+        (:func:`~explore.prediction.encoding.pixel_counts`), :data:`CHUNK_ROWS` rows at a time."""
+        c, stride = self.predictor.settings.cells_per_pixel, self.predictor.stride
+        return torch.cat([pixel_counts(rows, c, stride) for rows in belief.split(CHUNK_ROWS)])
 
     def _predict(self, belief: torch.Tensor, counts: torch.Tensor) -> torch.Tensor:
-        """``[N, H, W]`` beliefs and their pixel counts -> ``[N, 1, size, size]`` images: the
-        cells' probabilities (:func:`~explore.prediction.predict.predict_free`) written onto the
-        global map's canvas, averaged over each pixel's ``s x s`` cells (module docstring)."""
+        """``[N, H, W]`` beliefs and their pixel counts -> ``[N, 1, size, size]`` images, in
+        chunks of :data:`CHUNK_ROWS` rows (:meth:`_predict_chunk`)."""
+        chunks = zip(belief.split(CHUNK_ROWS), counts.split(CHUNK_ROWS), strict=True)
+        return torch.cat([self._predict_chunk(*chunk) for chunk in chunks])
+
+    def _predict_chunk(self, belief: torch.Tensor, counts: torch.Tensor) -> torch.Tensor:
+        """``[n, H, W]`` beliefs and their pixel counts -> ``[n, 1, size, size]``: the cells'
+        probabilities (:func:`~explore.prediction.predict.predict_free`) on the global map's
+        canvas, averaged over each pixel's ``s x s`` cells (module docstring)."""
         num, height, width = belief.shape
         size = self.settings.size
         scale = -(-max(height, width) // size)
         side = scale * size
-        top, left = (side - height) // 2, (side - width) // 2
-        pixels = pixel_probabilities(self.predictor, counts)
+        pixels = pixel_probabilities(self.predictor, counts, chunk=CHUNK_ROWS)
         cells = pixels_to_cells(pixels, (height, width), self.predictor.settings.cells_per_pixel)
-        canvas = pixels.new_zeros(num, side, side)
-        canvas[:, top : top + height, left : left + width] = overlay_known(cells, belief)
+        canvas = overlay_known(cells, belief)
+        if (height, width) != (side, side):
+            top, left = (side - height) // 2, (side - width) // 2
+            canvas = F.pad(canvas, (left, side - width - left, top, side - height - top))
         return F.avg_pool2d(canvas[:, None], scale)
 
     def _fresh(self, belief: torch.Tensor):

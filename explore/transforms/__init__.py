@@ -5,7 +5,9 @@ writes these keys (see :mod:`explore.contract`).
 settings dataclass; :func:`explore.pipeline.make_env` builds the enabled ones in this order
 (``factory(EnvParts, settings)``), and :mod:`explore.config` makes one ``env.<name>`` node of
 each (its settings and ``enabled``). Their reward terms are added by one
-:class:`RewardTermsSum`.
+:class:`RewardTermsSum`. :mod:`explore.prediction` registers one more, ``map_prediction``, last:
+it builds on :mod:`explore.transforms.common`, so its line lives there (this package importing it
+back would be a circle), and :mod:`explore.config` imports it.
 """
 
 from collections.abc import Mapping
