@@ -137,8 +137,8 @@ class MapPredictionTransform(BeliefImageTransform):
         self._image_state: torch.Tensor | None  # [N, 1, size, size] float32
         self._counts: torch.Tensor | None  # [N, 3, h, w] uint8: the input of that image
         self._register_state("_image_state", "_counts")
+        # env steps taken: the clock of the rows' turns
         self.register_buffer("_steps", torch.zeros((), dtype=torch.int64))
-        """Env steps taken: the clock of the rows' turns."""
 
     @classmethod
     def for_env(cls, env: EnvParts, settings: MapPredictionSettings) -> "MapPredictionTransform":
@@ -175,7 +175,7 @@ class MapPredictionTransform(BeliefImageTransform):
         size = self.settings.size
         scale = -(-max(height, width) // size)
         side = scale * size
-        pixels = pixel_probabilities(self.predictor, counts, chunk=CHUNK_ROWS)
+        pixels = pixel_probabilities(self.predictor, counts)
         cells = pixels_to_cells(pixels, (height, width), self.predictor.settings.cells_per_pixel)
         canvas = overlay_known(cells, belief)
         if (height, width) != (side, side):
