@@ -11,11 +11,14 @@ unknown cells of a belief, trained by supervision on simulated (belief, true map
 * :mod:`~explore.prediction.transform`: :class:`MapPredictionTransform` (``predicted_map``),
   registered here in :data:`explore.transforms.TRANSFORMS` as ``map_prediction`` (the
   ``env.map_prediction`` config node). The line lives here, not in :mod:`explore.transforms`:
-  this package builds on the transforms' common base, so the transforms cannot import it back.
+  this package builds on the transforms' common base, so the transforms cannot import it back;
+* :mod:`~explore.prediction.free_prior`: :class:`FreePriorModule` (``free_prior [B, H, W]``
+  for the planners that read it) and :func:`with_predicted_prior`.
 
 ``python -m explore.prediction`` runs the stages (``configs/predict_train.yaml``).
 """
 
+from explore.prediction.free_prior import FreePriorModule, WithFreePrior, with_predicted_prior
 from explore.prediction.model import MapPredictor, PredictorSettings, load_predictor
 from explore.prediction.predict import predict_free, predict_free_pixels
 from explore.prediction.transform import (
@@ -29,6 +32,9 @@ TRANSFORMS.register("map_prediction", MapPredictionTransform.for_env, MapPredict
 
 __all__ = [
     "SHIPPED_WEIGHTS",
+    "FreePriorModule",
+    "WithFreePrior",
+    "with_predicted_prior",
     "MapPredictionSettings",
     "MapPredictionTransform",
     "MapPredictor",

@@ -20,7 +20,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
 from explore.contract import BELIEF_KEY, FREE_PRIOR_KEY, IS_INIT_KEY
-from explore.prediction.model import MapPredictor, load_predictor
+from explore.prediction.model import MapPredictor, fold_batch_norm, load_predictor
 from explore.prediction.predict import overlay_known, predict_free
 from explore.prediction.transform import SHIPPED_WEIGHTS
 
@@ -29,7 +29,7 @@ class FreePriorModule(TensorDictModuleBase):
     """``belief [B, H, W] uint8`` -> ``free_prior [B, H, W] float32`` (module docstring).
 
     Args:
-        predictor: the map predictor (put in eval mode).
+        predictor: the map predictor (a copy with its BatchNorms folded is used).
         every_k_steps: steps between two predictions of a row (1: every step).
 
     Rows flagged by :meth:`reset` or by an ``is_init [B, 1]`` entry are predicted at their next
@@ -55,7 +55,7 @@ class FreePriorModule(TensorDictModuleBase):
             raise ValueError(f"every_k_steps must be >= 1, got {every_k_steps}")
         self.in_keys = [BELIEF_KEY]
         self.out_keys = [FREE_PRIOR_KEY]
-        self.predictor = predictor.eval()
+        self.predictor = fold_batch_norm(predictor)  # the same predictions, sooner
         self.predictor.requires_grad_(False)
         self.every_k_steps = every_k_steps
         self._prior: torch.Tensor | None = None  # [B, H, W] float32, the last prediction
