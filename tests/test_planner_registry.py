@@ -11,6 +11,7 @@ from explore.config import EvalConfig, eval_config_problems
 from explore.contract import NUM_ACTIONS
 from explore.envs import GridExplorerEnv
 from explore.maps import MapSet, generate_floor_plan
+from explore.prediction import with_predicted_prior
 from explore.sim.params import SimParams
 
 PARAMS = SimParams(coverage_threshold=None)
@@ -23,7 +24,7 @@ def test_every_planner_builds_from_its_defaults_and_acts():
         planner = PLANNERS.build(name, PARAMS)
         assert planner.settings == entry.settings(), name
         env = GridExplorerEnv(maps, batch_size=2, params=PARAMS, seed=0)
-        action = planner(env.reset())["action"]
+        action = with_predicted_prior(planner)(env.reset())["action"]
         assert action.shape == (2,) and bool(((action >= 0) & (action < NUM_ACTIONS)).all())
 
 

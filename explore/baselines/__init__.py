@@ -7,6 +7,11 @@
   (:mod:`explore.baselines.motion_planners`);
 * ``distance_advantage``: the cluster near the robot and far from the other clusters, on the
   same planning core (:mod:`explore.baselines.distance_advantage`);
+* ``predicted_nearest_frontier``, ``predicted_info_gain_frontier``,
+  ``predicted_distance_advantage``: those rules with the expected new area ``I(x)`` counted
+  under the map predictor's probability of free (``reads_free_prior``); they read
+  ``free_prior``, which :func:`explore.prediction.with_predicted_prior` (what ``eval.py``
+  uses) puts in front of them;
 * ``greedy_frontier``, ``greedy_info_gain_frontier``: the earlier planners that follow a block
   wavefront greedily one move at a time (:mod:`explore.baselines.frontier`; ``greedy_frontier``
   is the planner hint's default, the shipped ``dqn_houseexpo`` observes ``nearest_frontier``);
@@ -23,6 +28,7 @@ from tensordict.nn import TensorDictModuleBase
 from explore.baselines.distance_advantage import (
     DistanceAdvantagePlanner,
     DistanceAdvantageSettings,
+    PredictedDistanceAdvantageSettings,
 )
 from explore.baselines.frontier import (
     FrontierPolicy,
@@ -42,6 +48,8 @@ from explore.baselines.motion_planners import (
     MotionPlannerSettings,
     NearestFrontierPlanner,
     NearestFrontierSettings,
+    PredictedInfoGainSettings,
+    PredictedNearestFrontierSettings,
 )
 from explore.baselines.uniform import RandomPolicy, RandomSettings
 from explore.registry import Registry
@@ -67,6 +75,9 @@ __all__ = [
     "NearestFrontierPlanner",
     "NearestFrontierPolicy",
     "NearestFrontierSettings",
+    "PredictedDistanceAdvantageSettings",
+    "PredictedInfoGainSettings",
+    "PredictedNearestFrontierSettings",
     "RandomPolicy",
     "RandomSettings",
     "make_baseline",
@@ -81,6 +92,15 @@ PLANNERS.register("info_gain_frontier", InfoGainFrontierPlanner, InfoGainFrontie
 PLANNERS.register("gain_rate_frontier", GainRatePlanner, GainRateSettings)
 PLANNERS.register("explore_lite", ExploreLitePlanner, ExploreLiteSettings)
 PLANNERS.register("distance_advantage", DistanceAdvantagePlanner, DistanceAdvantageSettings)
+PLANNERS.register(
+    "predicted_nearest_frontier", NearestFrontierPlanner, PredictedNearestFrontierSettings
+)
+PLANNERS.register(
+    "predicted_info_gain_frontier", InfoGainFrontierPlanner, PredictedInfoGainSettings
+)
+PLANNERS.register(
+    "predicted_distance_advantage", DistanceAdvantagePlanner, PredictedDistanceAdvantageSettings
+)
 PLANNERS.register("greedy_frontier", NearestFrontierPolicy, GreedyFrontierSettings)
 PLANNERS.register("greedy_info_gain_frontier", InfoGainFrontierPolicy, GreedyInfoGainSettings)
 

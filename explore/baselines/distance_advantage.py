@@ -59,3 +59,12 @@ class DistanceAdvantagePlanner(NearestFrontierPlanner):
 
     def _objective_weights(self) -> dict[str, float]:
         return {"advantage_weight": self.advantage_weight, "gain_weight": self.gain_weight}
+
+
+@dataclass
+class PredictedDistanceAdvantageSettings(DistanceAdvantageSettings):
+    """Settings of ``predicted_distance_advantage``: :class:`DistanceAdvantagePlanner` with the
+    gain term, ``I(x)`` the expected new area under the map predictor."""
+
+    gain_weight: float = 0.5
+    reads_free_prior: bool = True

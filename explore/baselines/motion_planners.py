@@ -167,10 +167,27 @@ class InfoGainFrontierSettings(NearestFrontierSettings):
 
 
 @dataclass
+class PredictedNearestFrontierSettings(NearestFrontierSettings):
+    """Settings of ``predicted_nearest_frontier``: :class:`NearestFrontierPlanner` over the
+    clusters the map predictor expects to reveal at least ``min_expected_gain_m2``."""
+
+    reads_free_prior: bool = True
+    min_expected_gain_m2: float = 1.0
+
+
+@dataclass
+class PredictedInfoGainSettings(InfoGainFrontierSettings):
+    """Settings of ``predicted_info_gain_frontier``: :class:`InfoGainFrontierPlanner` whose
+    ``I(x)`` is the expected new area under the map predictor."""
+
+    reads_free_prior: bool = True
+
+
+@dataclass
 class GainRateSettings(NearestFrontierSettings):
     """Settings of :class:`GainRatePlanner`."""
 
-    path_offset_m: float = 2.0
+    path_offset_m: float = 1.0
     """added to the path length before dividing, m: the cost of the look at a cluster next to
     the robot (keeps ``I(x) / L(x)`` from going to infinity there)"""
 
