@@ -1,5 +1,8 @@
 """A prior over the unseen map in the planners' gain term, and the module that predicts it."""
 
+import doctest
+import importlib
+
 import numpy as np
 import pytest
 import torch
@@ -141,3 +144,8 @@ def test_clusters_expected_to_reveal_too_little_are_left_out_of_the_nearest_choi
     west = columns_driven(filtered, open_corridor(prior_west=1.0, prior_east=0.0), steps=12)
     assert east.min() >= START_COL and east.max() > START_COL + 40
     assert west.max() <= START_COL and west.min() < START_COL - 40
+
+
+def test_the_examples_of_the_free_prior_module_run():
+    result = doctest.testmod(importlib.import_module("explore.prediction.free_prior"))
+    assert result.attempted > 0 and result.failed == 0
