@@ -322,6 +322,56 @@ class GridExplorerEnv(EnvBase):
         reward = newly_known.to(torch.float32) * self.params.cell_area_m2
         return self._observation(crop, reward)
 
+    def advance(self, action: torch.Tensor, rows: torch.Tensor) -> TensorDictBase:
+        """One simulator step of only the robots ``rows``; the others stay as they are.
+
+        This is the step of a caller that drives the robots itself and lets rows wait (a
+        goal-level env whose rows reach their goals at different steps); it bypasses
+        :meth:`step`'s TorchRL bookkeeping and returns what :meth:`_step` returns, for every row.
+
+        Args:
+            action: ``[B]`` int64 actions (read only in ``rows``).
+            rows: ``[R]`` int64 distinct batch rows to step.
+
+        Returns:
+            the step's observations, ``reward [B, 1]`` (0 outside ``rows``) and done flags;
+            rows outside ``rows`` report their latest observations unchanged.
+        """
+        num = self.batch_size[0]
+        action = action.reshape(-1).to(self.device, torch.int64)
+        rows = rows.reshape(-1).to(self.device, torch.int64)
+        if action.shape[0] != num:
+            raise ValueError(f"advance: action must have shape [{num}], got {list(action.shape)}")
+        stepped = torch.zeros(num, dtype=torch.bool, device=self.device)
+        if rows.numel() and (rows.min() < 0 or rows.max() >= num):
+            raise IndexError(f"advance: rows must be in [0, {num}), got {rows.tolist()}")
+        stepped[rows] = True
+        if int(stepped.sum()) != rows.numel():
+            raise ValueError(f"advance: rows must be distinct, got {rows.tolist()}")
+        if self.kernel == "numba":
+            rows_np = rows.cpu().numpy()
+            out = self._fused_outputs(rows_np)
+            self._fused_run(rows_np, out, action=action.contiguous().cpu().numpy())
+            return self._fused_tensordict(out, reward=True)
+        position, heading, collided = move(
+            self._world.view(-1),
+            self._position,
+            self._heading,
+            action,
+            self._disc,
+            self.grid_shape,
+            self.params,
+        )
+        self._position = torch.where(stepped[:, None], position, self._position)
+        self._heading = torch.where(stepped, heading, self._heading)
+        self._collided = torch.where(stepped, collided, self._collided)
+        reward = torch.zeros(num, dtype=torch.float32, device=self.device)
+        if rows.numel() == 0:  # nothing scans: the latest crops stand
+            return self._observation(self._local_map, reward)
+        newly_known, crop = self._sense(rows)
+        reward[rows] = newly_known.to(torch.float32) * self.params.cell_area_m2
+        return self._observation(crop, reward)
+
     def _canvas(self, grids: torch.Tensor) -> torch.Tensor:
         """``[B, Hp, Wp]`` padded grids -> ``[B, H, W]`` view over the map canvas."""
         height, width = self.maps.height, self.maps.width
@@ -379,7 +429,7 @@ class GridExplorerEnv(EnvBase):
             new_count=np.zeros(num, dtype=np.int64),
         )
         if rows is not None:
-            for name in ("local_map", "action_mask", "pose", "coverage", "collided"):
+            for name in ("local_map", "action_mask", "pose", "coverage", "collided", "terminated"):
                 np.copyto(getattr(out, name), getattr(self._last, name))
         return out
 
