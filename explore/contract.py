@@ -41,6 +41,16 @@ Keys the transforms and the composed training env (:func:`explore.pipeline.make_
 * ``observation``: ``[*B, F + C (+ 1 + 1), 64, 64]`` uint8, the Q-network's input: the images
   above concatenated along channels;
 * ``episode_reward``: ``[*B, 1]`` float32, the area explored so far this episode, m^2 (RewardSum).
+
+Keys of the goal-level env (:class:`explore.envs.GoalExplorerEnv`), where an action picks one of
+``K`` candidate goals:
+
+* ``goal_features``: ``[*B, K, F]`` float32, each candidate's features
+  (:data:`explore.baselines.goal_rows.FEATURES`), 0 where none is listed;
+* ``goal_mask``: ``[*B, K]`` bool, True exactly where a candidate is listed (its
+  ``action_mask`` also lets a row with none pick 0: turn in place);
+* ``decision_steps``: ``[*B, 1]`` int64, the env steps the last decision took;
+* ``episode_steps``: ``[*B, 1]`` int64, the env steps taken so far this episode.
 """
 
 from typing import Final
@@ -72,6 +82,12 @@ PREDICTED_MAP_KEY: Final = "predicted_map"  # MapPredictionTransform's probabili
 FREE_PRIOR_KEY: Final = "free_prior"  # [*B, H, W] float32 probability of free, read by planners
 OBSERVATION_KEY: Final = "observation"
 EPISODE_REWARD_KEY: Final = "episode_reward"
+
+# keys of the goal-level env (explore.envs.GoalExplorerEnv)
+GOAL_FEATURES_KEY: Final = "goal_features"
+GOAL_MASK_KEY: Final = "goal_mask"
+DECISION_STEPS_KEY: Final = "decision_steps"
+EPISODE_STEPS_KEY: Final = "episode_steps"
 
 FORWARD: Final = 0
 TURN_LEFT: Final = 1

@@ -30,7 +30,7 @@ from explore.baselines.motion_rows import (
     row_state,
     thread_scratch,
 )
-from explore.baselines.settings_checks import check_at_least
+from explore.baselines.settings_checks import check_within
 from explore.sim.kernels import over_rows
 from explore.sim.params import SimParams
 
@@ -45,11 +45,7 @@ class GoalDriverSettings(NearestFrontierSettings):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        check_at_least(self, 1, "max_candidates")
-        if self.max_candidates > MAX_CANDIDATES:
-            raise ValueError(
-                f"max_candidates must be at most {MAX_CANDIDATES}, got {self.max_candidates}"
-            )
+        check_within(self, "max_candidates", 1, MAX_CANDIDATES)
 
 
 def _empty_memo(num: int) -> RowMemo:
@@ -116,6 +112,10 @@ class GoalDriver:
             )
             self._scratch[ident] = (scratch, [0])
         return self._scratch[ident]
+
+    def stop(self, mask: torch.Tensor) -> None:
+        """End the goals of the rows flagged by ``mask`` ``[B]`` bool (their episode ends)."""
+        self._goals.driving[mask.reshape(-1).cpu().numpy().astype(bool)] = False
 
     def reset(self, mask: torch.Tensor | None = None) -> None:
         """Forget the layers, blacklist, plan and goal of the rows flagged by ``mask`` ``[B]``

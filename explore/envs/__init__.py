@@ -1,5 +1,6 @@
 """TorchRL environments."""
 
+from explore.envs.goal_env import GoalEnvSettings, GoalExplorerEnv
 from explore.envs.grid_explorer import GridExplorerEnv
 
-__all__ = ["GridExplorerEnv"]
+__all__ = ["GoalEnvSettings", "GoalExplorerEnv", "GridExplorerEnv"]
