@@ -158,7 +158,7 @@ class GoalExplorerEnv(EnvBase):
             decision_steps[rows] += 1
             self._episode_steps[rows] += 1
         self._latest = latest
-        self._list_candidates(torch.ones(num, dtype=torch.bool))
+        self._list_candidates(decision_steps > 0)  # the others' maps and poses did not change
         return self._outputs(reward.to(torch.float32), decision_steps)
 
     def _list_candidates(self, rows: torch.Tensor) -> None:
