@@ -12,7 +12,7 @@ from torchrl.collectors import Collector
 from torchrl.envs.utils import check_env_specs, step_mdp
 from torchrl.modules import MaskedCategorical
 
-from explore.baselines.goal_driver import GoalDriverSettings
+from explore.baselines.goal_driver import GoalDriver, GoalDriverSettings
 from explore.contract import FREE, OCCUPIED, UNKNOWN
 from explore.envs import GoalEnvSettings, GoalExplorerEnv, GridExplorerEnv
 from explore.maps import MapSet, procedural_mapset
@@ -110,6 +110,16 @@ def test_candidate_features_are_in_the_robots_frame() -> None:
     assert features[ahead, PATH] >= features[ahead, FORWARD_M] - 0.1
     assert torch.all(features[:, SPREAD] > 1.0)  # the two ends are apart
     assert torch.all(features[:, SIZE] > 0) and torch.all(features[:, GAIN] > 0)
+
+
+def test_a_choice_past_the_listed_candidates_turns_in_place_for_one_step() -> None:
+    env = GoalExplorerEnv(GridExplorerEnv(corridor_maps(), batch_size=1, params=PARAMS, seed=0))
+    td = facing_along(env)
+    out = env.step(td.set("action", torch.tensor([5])))["next"]
+    assert out["decision_steps"].item() == 1
+    assert torch.equal(out["pose"][0, :2], td["pose"][0, :2])
+    turned = out["pose"][0, 2] - td["pose"][0, 2]
+    assert torch.isclose(torch.remainder(turned, 2 * torch.pi), torch.tensor(PARAMS.turn_rad))
 
 
 def test_the_mask_marks_exactly_the_listed_candidates(maps: MapSet) -> None:
@@ -291,3 +301,5 @@ def test_settings_refuse_impossible_values() -> None:
             GoalEnvSettings(**{name: value})
     with pytest.raises(ValueError, match="max_candidates"):
         GoalDriverSettings(max_candidates=128)
+    with pytest.raises(RuntimeError, match="candidates"):
+        GoalDriver(PARAMS).choose(torch.zeros(1, dtype=torch.int64))

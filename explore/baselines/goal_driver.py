@@ -113,9 +113,15 @@ class GoalDriver:
             self._scratch[ident] = (scratch, [0])
         return self._scratch[ident]
 
+    def _listed(self, what: str) -> GoalState:
+        """The goal state, once :meth:`candidates` has made it."""
+        if self._goals is None:
+            raise RuntimeError(f"GoalDriver.{what} needs candidates: call candidates() first")
+        return self._goals
+
     def stop(self, mask: torch.Tensor) -> None:
         """End the goals of the rows flagged by ``mask`` ``[B]`` bool (their episode ends)."""
-        self._goals.driving[mask.reshape(-1).cpu().numpy().astype(bool)] = False
+        self._listed("stop").driving[mask.reshape(-1).cpu().numpy().astype(bool)] = False
 
     def reset(self, mask: torch.Tensor | None = None) -> None:
         """Forget the layers, blacklist, plan and goal of the rows flagged by ``mask`` ``[B]``
@@ -139,12 +145,13 @@ class GoalDriver:
     def goal_cells(self) -> torch.Tensor:
         """``[B, K]`` int64 each listed candidate's cell nearest to the robot along its path
         (flat over the ``H x W`` canvas), -1 past the candidates listed."""
-        return torch.from_numpy(self._goals.cell.copy())
+        return torch.from_numpy(self._listed("goal_cells").cell.copy())
 
     @property
     def targets(self) -> torch.Tensor:
         """``[B]`` int64 the unknown cell (flat over the canvas) that each row's plan is to
         reveal, -1 where it has none."""
+        self._listed("targets")
         return torch.from_numpy(self._state.target_u.copy())
 
     # ------------------------------------------------------------- decisions
@@ -229,7 +236,7 @@ class GoalDriver:
         """Give each row of ``rows`` (all if None) the goal ``goal [B]`` int64, an index into
         its latest candidates; an index that names no candidate (-1, or past those listed)
         makes the row turn in place for one step."""
-        num = self._goals.goal.shape[0]
+        num = self._listed("choose").goal.shape[0]
         rows_np = self._rows(rows, num)
         goal_np = goal.reshape(-1).to("cpu", torch.int64).numpy()[rows_np]
         listed = (goal_np >= 0) & (goal_np < self._goals.count[rows_np])
