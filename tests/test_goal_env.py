@@ -110,6 +110,10 @@ def test_candidate_features_are_in_the_robots_frame() -> None:
     assert features[ahead, PATH] >= features[ahead, FORWARD_M] - 0.1
     assert torch.all(features[:, SPREAD] > 1.0)  # the two ends are apart
     assert torch.all(features[:, SIZE] > 0) and torch.all(features[:, GAIN] > 0)
+    half = torch.full(td["belief"].shape, 0.5)  # a prior: every cell free with probability 0.5
+    weighed, _ = env.driver.candidates(td["belief"], td["pose"], free_prior=half)
+    assert torch.equal(weighed[0, :2, GAIN], features[:, GAIN] / 2)
+    assert torch.equal(weighed[0, :2, PATH], features[:, PATH])
 
 
 def test_a_choice_past_the_listed_candidates_turns_in_place_for_one_step() -> None:
@@ -246,6 +250,16 @@ def test_the_driver_never_reads_the_true_map(maps: MapSet) -> None:
     assert (~near).any() and len(outputs_a) == len(outputs_b)
     for a, b in zip(outputs_a, outputs_b, strict=True):
         for key in ("goal_features", "goal_mask", "reward", "decision_steps", "belief", "pose"):
+            assert torch.equal(a[key], b[key]), key
+
+
+def test_rows_split_among_threads_decide_and_move_alike(request, maps: MapSet) -> None:
+    _, one_thread = run_episode(make_env(maps, budget_steps=40), seed=5)
+    request.getfixturevalue("rows_in_threads")
+    _, split = run_episode(make_env(maps, budget_steps=40), seed=5)
+    assert len(one_thread) == len(split)
+    for a, b in zip(one_thread, split, strict=True):
+        for key in ("goal_features", "goal_mask", "reward", "decision_steps", "pose"):
             assert torch.equal(a[key], b[key]), key
 
 
