@@ -126,6 +126,18 @@ def test_a_choice_past_the_listed_candidates_turns_in_place_for_one_step() -> No
     assert torch.isclose(torch.remainder(turned, 2 * torch.pi), torch.tensor(PARAMS.turn_rad))
 
 
+def test_the_gain_feature_counts_the_free_prior_of_a_module(maps: MapSet) -> None:
+    half = TensorDictModule(
+        lambda belief: torch.full(belief.shape, 0.5), in_keys=["belief"], out_keys=["free_prior"]
+    )
+    plain, weighed = make_env(maps), make_env(maps, free_prior=half)
+    for env in (plain, weighed):
+        env.request_starts(torch.tensor(START_MAPS), torch.tensor(START_SEEDS))
+    a, b = plain.reset()["goal_features"], weighed.reset()["goal_features"]
+    assert torch.equal(b[..., GAIN], a[..., GAIN] / 2) and a[..., GAIN].sum() > 0
+    assert torch.equal(b[..., PATH], a[..., PATH])
+
+
 def test_the_mask_marks_exactly_the_listed_candidates(maps: MapSet) -> None:
     settings = GoalEnvSettings(max_candidates=127)
     env = GoalExplorerEnv(GridExplorerEnv(maps, batch_size=4, params=PARAMS, seed=2), settings)
@@ -163,9 +175,9 @@ def test_the_mask_marks_exactly_the_listed_candidates(maps: MapSet) -> None:
 START_MAPS, START_SEEDS = [0, 1, 2], [4, 5, 6]
 
 
-def make_env(maps: MapSet, **settings) -> GoalExplorerEnv:
+def make_env(maps: MapSet, free_prior=None, **settings) -> GoalExplorerEnv:
     base = GridExplorerEnv(maps, batch_size=len(START_MAPS), params=PARAMS, seed=5)
-    return GoalExplorerEnv(base, GoalEnvSettings(**settings))
+    return GoalExplorerEnv(base, GoalEnvSettings(**settings), free_prior)
 
 
 def run_episode(env: GoalExplorerEnv, seed: int) -> tuple[TensorDict, list[TensorDict]]:

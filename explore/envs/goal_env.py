@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
@@ -31,8 +32,10 @@ from explore.contract import (
     COVERAGE_KEY,
     DECISION_STEPS_KEY,
     EPISODE_STEPS_KEY,
+    FREE_PRIOR_KEY,
     GOAL_FEATURES_KEY,
     GOAL_MASK_KEY,
+    IS_INIT_KEY,
     MAP_INDEX_KEY,
     POSE_KEY,
     START_MAP_KEY,
@@ -65,6 +68,11 @@ class GoalExplorerEnv(EnvBase):
     Args:
         base: the env the robots move in (on the CPU); this env owns it from now on.
         settings: :class:`GoalEnvSettings` (None: the defaults).
+        free_prior: a module ``belief [B, H, W]`` (and ``is_init [B, 1]``, True for rows just
+            reset) -> ``free_prior [B, H, W]`` float32 probability of free, run once per
+            decision, whose prior the ``gain_m2`` feature counts over unknown cells (e.g.
+            :class:`~explore.prediction.free_prior.FreePriorModule`); None: each unknown cell
+            counts 1.
 
     Observations: ``goal_features [B, K, F]`` float32, ``goal_mask [B, K]`` bool (True exactly
     where a candidate is listed), ``action_mask [B, K]`` bool (``goal_mask``, and candidate 0
@@ -78,13 +86,19 @@ class GoalExplorerEnv(EnvBase):
     ``start_map`` / ``start_seed`` entries or :meth:`request_starts` choose them as there.
     """
 
-    def __init__(self, base: GridExplorerEnv, settings: GoalEnvSettings | None = None) -> None:
+    def __init__(
+        self,
+        base: GridExplorerEnv,
+        settings: GoalEnvSettings | None = None,
+        free_prior: TensorDictModuleBase | None = None,
+    ) -> None:
         settings = GoalEnvSettings() if settings is None else settings
         if base.device.type != "cpu":
             raise ValueError(f"GoalExplorerEnv drives on the CPU, got a base env on {base.device}")
         super().__init__(batch_size=base.batch_size, device=base.device)
         self.base, self.settings = base, settings
         self.driver = GoalDriver(base.params, settings)
+        self.free_prior = free_prior
         num, k = base.batch_size[0], settings.max_candidates
         self._features = torch.zeros(num, k, GoalDriver.num_features)
         self._goal_mask = torch.zeros(num, k, dtype=torch.bool)
@@ -134,7 +148,7 @@ class GoalExplorerEnv(EnvBase):
         self._latest = self.base.reset(request)
         self.driver.reset(rows)
         self._episode_steps[rows] = 0
-        self._list_candidates(rows)
+        self._list_candidates(rows, is_init=rows)
         return self._outputs(None, torch.zeros(num, dtype=torch.int64))
 
     # ------------------------------------------------------------------- step
@@ -158,14 +172,23 @@ class GoalExplorerEnv(EnvBase):
             decision_steps[rows] += 1
             self._episode_steps[rows] += 1
         self._latest = latest
-        self._list_candidates(decision_steps > 0)  # the others' maps and poses did not change
+        moved = decision_steps > 0  # the others' maps and poses did not change
+        self._list_candidates(moved, is_init=torch.zeros_like(moved))
         return self._outputs(reward.to(torch.float32), decision_steps)
 
-    def _list_candidates(self, rows: torch.Tensor) -> None:
-        """New candidates of the rows flagged by ``rows`` ``[B]`` bool, from the latest belief."""
+    def _list_candidates(self, rows: torch.Tensor, is_init: torch.Tensor) -> None:
+        """New candidates of the rows flagged by ``rows`` ``[B]`` bool, from the latest belief
+        (and the prior's, told which rows were just reset by ``is_init`` ``[B]`` bool)."""
         latest = self._latest
+        prior = None
+        if self.free_prior is not None:
+            num = self.batch_size[0]
+            inputs = {BELIEF_KEY: latest[BELIEF_KEY], IS_INIT_KEY: is_init[:, None]}
+            prior = self.free_prior(TensorDict(inputs, batch_size=[num])).get(FREE_PRIOR_KEY)
         index = rows.nonzero().reshape(-1)
-        features, mask = self.driver.candidates(latest[BELIEF_KEY], latest[POSE_KEY], index)
+        features, mask = self.driver.candidates(
+            latest[BELIEF_KEY], latest[POSE_KEY], index, free_prior=prior
+        )
         self._features[rows], self._goal_mask[rows] = features[rows], mask[rows]
 
     def _outputs(self, reward: torch.Tensor | None, decision_steps: torch.Tensor) -> TensorDictBase:
