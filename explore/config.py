@@ -33,8 +33,10 @@ from hydra.types import RunMode
 from omegaconf import DictConfig, ListConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from explore.agents.goal_qnet import GoalQNetSettings
 from explore.agents.qnet import QNetSettings
 from explore.baselines import PLANNERS
+from explore.baselines.goal_driver import GoalDriverSettings
 from explore.maps import SOURCES
 from explore.maps.houseexpo import GET_HOUSEEXPO, ID_LISTS, read_ids
 from explore.prediction import SHIPPED_WEIGHTS  # noqa: F401  (the import registers map_prediction)
@@ -438,7 +440,51 @@ class EvalConfig:
     gif: GifConfig = field(default_factory=GifConfig)
 
 
+@dataclass
+class GoalBufferConfig:
+    """``buffer`` of ``configs/train_goal.yaml``: proportional prioritized replay."""
+
+    capacity: int = ranged(100_000, 1)
+    batch_size: int = ranged(128, 1)
+    alpha: float = ranged(0.6, 0.0)
+    beta: float = ranged(0.4, 0.0, 1.0)
+
+
+@dataclass
+class GoalTrainConfig:
+    """``configs/train_goal.yaml``: a goal-choosing Double DQN on the goal-level env
+    (:mod:`explore.training.goal`)."""
+
+    env: EnvConfig = field(default_factory=EnvConfig)
+    goal: GoalDriverSettings = field(default_factory=GoalDriverSettings)
+    """the motion core that lists the candidates and drives to the chosen one"""
+    model: GoalQNetSettings = field(default_factory=GoalQNetSettings)
+    buffer: GoalBufferConfig = field(default_factory=GoalBufferConfig)
+    output_dir: str | None = None
+    seed: int = ranged(0, 0)
+    threads: int = ranged(1, 1)
+    num_envs: int = ranged(32, 1)
+    """env rows, each deciding once per goal-env step"""
+    total_decisions: int = ranged(40_000, 1)
+    """decisions collected over the run (frames of the goal env)"""
+    decisions_per_batch: int = ranged(64, 1)
+    init_random_decisions: int = ranged(2_000, 0)
+    updates_per_batch: int = ranged(4, 1)
+    gamma: float = ranged(0.99, 0.0, 1.0)
+    """per env step: a decision of k steps is discounted gamma^k"""
+    lr: float = ranged(3e-4, 0.0, low_open=True)
+    max_grad_norm: float = ranged(10.0, 0.0, low_open=True)
+    target_update_interval: int = ranged(200, 1)
+    """gradient steps between copies of the online network into the target"""
+    eps_init: float = ranged(1.0, 0.0, 1.0)
+    eps_end: float = ranged(0.05, 0.0, 1.0)
+    eps_decisions: int = ranged(20_000, 1)
+    checkpoint_every: int = ranged(10_000, 1)
+    """decisions between policy files"""
+
+
 ConfigStore.instance().store(name="train_schema", node=TrainConfig)
+ConfigStore.instance().store(name="goal_train_schema", node=GoalTrainConfig)
 ConfigStore.instance().store(name="eval_schema", node=EvalConfig)
 
 

@@ -194,7 +194,9 @@ def demo_margin_loss(values: torch.Tensor, demo: torch.Tensor, margin: float) ->
 
 
 @contextmanager
-def online_action_values(loss: DQNLoss, observation: torch.Tensor) -> Iterator[list]:
+def online_action_values(
+    loss: DQNLoss, observation: torch.Tensor, observation_key: str = OBSERVATION_KEY
+) -> Iterator[list]:
     """While open, catch the action values (with their graph) that ``loss``'s online network
     computes for ``observation``, the sample's own tensor: ``DQNLoss`` evaluates it exactly once,
     for ``Q(s, a)``, so the margin loss needs no pass of its own (a quarter of an update).
@@ -202,7 +204,7 @@ def online_action_values(loss: DQNLoss, observation: torch.Tensor) -> Iterator[l
     caught = []
 
     def catch(module, args, output):
-        if output.get(OBSERVATION_KEY) is observation:
+        if output.get(observation_key) is observation:
             caught.append(output.get("action_value"))
 
     handle = loss.value_network.register_forward_hook(catch)
@@ -218,13 +220,15 @@ def learn_step(
     optimizer: torch.optim.Optimizer,
     max_grad_norm: float,
     demo: tuple[str, float, float] | None = None,
+    observation_key: str = OBSERVATION_KEY,
 ) -> dict[str, float]:
     """One gradient step of Algorithm 1: sample, Double DQN loss, clipped step, priorities.
 
     ``DQNLoss`` writes the squared TD error; the priority is ``p = |delta|``, so its square root
     goes back to the buffer. ``demo = (key, weight, margin)`` adds ``weight`` times
     :func:`demo_margin_loss` on the actions stored under ``key``. Both it and ``q_taken`` read
-    the online values the loss computed anyway (:func:`online_action_values`).
+    the online values the loss computed anyway (:func:`online_action_values` of the network's
+    input ``observation_key``).
 
     Returns:
         loss, mean |TD error|, gradient norm and ``q_taken`` (the mean online ``Q(s, a)`` of the
@@ -232,7 +236,8 @@ def learn_step(
         the margin loss with ``demo``.
     """
     sample = buffer.sample()
-    with online_action_values(loss, sample.get(OBSERVATION_KEY)) as values:
+    observation = sample.get(observation_key)
+    with online_action_values(loss, observation, observation_key) as values:
         loss_td = loss(sample)
     total = loss_td["loss"]
     if len(values) != 1 or not values[0].requires_grad:

@@ -245,14 +245,19 @@ class GoalDriver:
         self._goals.driving[rows_np] = True
 
     def act(
-        self, belief: torch.Tensor, pose: torch.Tensor, collided: torch.Tensor | None = None
+        self,
+        belief: torch.Tensor,
+        pose: torch.Tensor,
+        collided: torch.Tensor | None = None,
+        rows: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """One step towards the goal of every row still :attr:`driving`
-        (:func:`~explore.baselines.goal_rows.drive_rows`).
+        (:func:`~explore.baselines.goal_rows.drive_rows`), or of those among ``rows``.
 
         Args:
             belief: ``[B, H, W]`` uint8; pose: ``[B, 3]``; collided: ``[B, 1]`` bool the last
                 forward move collided (None: no collision).
+            rows: ``[B]`` bool the rows to step (None: all); the others are left as they are.
 
         Returns:
             ``[B]`` int64 actions; -1 for rows that take no step (not driving, or whose goal
@@ -264,7 +269,10 @@ class GoalDriver:
             collided_np = np.zeros(num, dtype=bool)
         else:
             collided_np = collided.reshape(-1).cpu().numpy().astype(bool)
-        rows_np = np.flatnonzero(self._goals.driving).astype(np.int64)
+        driving = self._goals.driving
+        if rows is not None:
+            driving = driving & rows.reshape(-1).cpu().numpy().astype(bool)
+        rows_np = np.flatnonzero(driving).astype(np.int64)
         action = np.full(num, -1, dtype=np.int64)
 
         def run(part: slice) -> None:

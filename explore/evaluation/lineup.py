@@ -1,9 +1,11 @@
 """The policies an evaluation compares, each with the env it acts in, over one shared map set.
 
 A policy is named by a string: a baseline name (:data:`explore.baselines.BASELINES`), a shipped
-policy (:data:`explore.policies.SHIPPED`) or the path of a checkpoint written by ``train.py`` or
-of an exported policy. :func:`lineup_problems` checks every name (and reads every file) before
-anything runs, so a misspelt third policy never costs the first two's results.
+policy (:data:`explore.policies.SHIPPED`) or the path of a checkpoint written by ``train.py``,
+of an exported policy or of a goal policy written by ``python -m explore.training.goal`` (it
+acts in the bare env like a baseline: :class:`~explore.agents.goal_policy.GoalPolicy`).
+:func:`lineup_problems` checks every name (and reads every file) before anything runs, so a
+misspelt third policy never costs the first two's results.
 
 Baselines act in the bare :class:`~explore.envs.GridExplorerEnv` (they read ``belief`` and
 ``pose``; the ``predicted_*`` ones behind the shipped map predictor,
@@ -22,6 +24,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
 
 from explore.agents.checkpoint import CheckpointError, read_checkpoint
+from explore.agents.goal_policy import is_goal_policy, load_goal_policy
 from explore.baselines import BASELINES, make_baseline
 from explore.envs.grid_explorer import GridExplorerEnv
 from explore.maps import MapSet
@@ -40,7 +43,10 @@ def lineup_problems(names: Sequence[str]) -> list[str]:
         if name in BASELINES:
             continue
         try:
-            read_checkpoint(resolve_policy(name))
+            path = resolve_policy(name)
+            if is_goal_policy(path):
+                continue
+            read_checkpoint(path)
         except FileNotFoundError as error:
             problems.append(f"policies: {error}; baselines: {', '.join(BASELINES)}")
         except CheckpointError as error:
@@ -75,6 +81,16 @@ def policy_factory(
 
         return make_baseline_env
     path = resolve_policy(name)
+    if is_goal_policy(path):
+        params = sim_params(env_cfg)
+
+        def make_goal_policy_env(num_envs: int):
+            env = GridExplorerEnv(
+                maps, batch_size=num_envs, params=params, device=device, seed=seed
+            )
+            return load_goal_policy(path, params), env
+
+        return make_goal_policy_env
 
     def make_learned(num_envs: int):
         return load_q_actor(path, env_cfg, maps, num_envs=num_envs, device=device, seed=seed)

@@ -1,0 +1,174 @@
+"""A goal-choosing Q-network as a policy of env steps, for ``eval.py`` and any env that writes
+the key contract.
+
+:class:`GoalPolicy` holds a :class:`~explore.baselines.goal_driver.GoalDriver` and a chooser (a
+module reading ``goal_features [B, K, F]``, ``goal_mask [B, K]`` and ``action_mask [B, K]`` and
+writing ``action [B]``, e.g. the greedy :class:`~torchrl.modules.QValueActor` over a
+:class:`~explore.agents.goal_qnet.GoalQNetwork`). At each env step the driver steps every row
+towards its goal; a row whose goal ended (or that has none yet) gets its candidates listed,
+the chooser picks one, and the driver takes the first step towards it: the same decisions, at
+the same env steps, as in :class:`~explore.envs.goal_env.GoalExplorerEnv`.
+
+:func:`goal_actor` builds the greedy Q-value actor over a network; :func:`save_goal_policy` and
+:func:`load_goal_policy` write and read a trained one (``kind: goal_dqn``).
+"""
+
+from pathlib import Path
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModule, TensorDictModuleBase
+from torchrl.data import Categorical
+from torchrl.modules import QValueActor
+
+from explore.agents.goal_qnet import GoalQNetSettings, GoalQNetwork
+from explore.baselines.goal_driver import GoalDriver, GoalDriverSettings
+from explore.baselines.goal_rows import FEATURES
+from explore.contract import (
+    ACTION_MASK_KEY,
+    BELIEF_KEY,
+    COLLIDED_KEY,
+    GOAL_FEATURES_KEY,
+    GOAL_MASK_KEY,
+    IS_INIT_KEY,
+    POSE_KEY,
+    TURN_LEFT,
+)
+from explore.sim.params import SimParams
+
+GOAL_POLICY_KIND = "goal_dqn"
+"""The ``kind`` entry of a saved goal policy (:func:`save_goal_policy`)."""
+
+
+def goal_actor(net: GoalQNetwork, max_candidates: int) -> QValueActor:
+    """The greedy Q-value actor over ``net``: ``goal_features``, ``goal_mask`` ->
+    ``action_value [*B, K]``, ``action [*B]``, never a goal that ``action_mask`` rules out."""
+    module = TensorDictModule(
+        net, in_keys=[GOAL_FEATURES_KEY, GOAL_MASK_KEY], out_keys=["action_value"]
+    )
+    return QValueActor(
+        module,
+        in_keys=["action_value"],
+        spec=Categorical(max_candidates, dtype=torch.int64),
+        action_mask_key=ACTION_MASK_KEY,
+    )
+
+
+def action_mask_of(goal_mask: torch.Tensor) -> torch.Tensor:
+    """``[B, K]`` bool: the listed candidates, and candidate 0 for a row with none (it turns
+    in place), as :class:`~explore.envs.goal_env.GoalExplorerEnv` writes ``action_mask``."""
+    mask = goal_mask.clone()
+    mask[:, 0] |= ~goal_mask.any(dim=1)
+    return mask
+
+
+class GoalPolicy(TensorDictModuleBase):
+    """Goals chosen by ``chooser``, driven by the motion core, one env step at a time (module
+    docstring). Reads ``belief``, ``pose``, ``collided`` (and ``is_init``), writes ``action``.
+
+    Args:
+        chooser: ``goal_features``, ``goal_mask``, ``action_mask`` -> ``action`` (an index).
+        params: the env's simulator parameters.
+        settings: the driver's (:class:`GoalDriverSettings`; None: the defaults).
+    """
+
+    def __init__(
+        self,
+        chooser: TensorDictModuleBase,
+        params: SimParams,
+        settings: GoalDriverSettings | None = None,
+    ) -> None:
+        super().__init__()
+        self.in_keys = [BELIEF_KEY, POSE_KEY, COLLIDED_KEY]
+        self.out_keys = ["action"]
+        self.chooser = chooser
+        self.driver = GoalDriver(params, settings)
+        self.decisions = 0
+        """how many goals were chosen since the last :meth:`reset` of every row"""
+
+    def reset(self, mask: torch.Tensor | None = None) -> None:
+        """Forget the goals (and maps) of the rows flagged by ``mask`` ``[B]`` bool (all if
+        None)."""
+        self.driver.reset(mask)
+        if mask is None:
+            self.decisions = 0
+
+    def _choose(self, belief: torch.Tensor, pose: torch.Tensor, rows: torch.Tensor) -> None:
+        """List the candidates of ``rows`` ``[B]`` bool, let the chooser pick, give the goals."""
+        index = rows.nonzero().reshape(-1)
+        features, goal_mask = self.driver.candidates(belief, pose, index)
+        inputs = TensorDict(
+            {
+                GOAL_FEATURES_KEY: features[index],
+                GOAL_MASK_KEY: goal_mask[index],
+                ACTION_MASK_KEY: action_mask_of(goal_mask[index]),
+            },
+            batch_size=[index.numel()],
+        )
+        choice = torch.zeros(rows.shape[0], dtype=torch.int64)
+        choice[index] = self.chooser(inputs).get("action").reshape(-1).to(torch.int64)
+        self.driver.choose(choice, index)
+        self.decisions += index.numel()
+
+    @torch.no_grad()
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        belief, pose = tensordict.get(BELIEF_KEY), tensordict.get(POSE_KEY)
+        collided = tensordict.get(COLLIDED_KEY, None)
+        if IS_INIT_KEY in tensordict.keys():
+            self.reset(tensordict.get(IS_INIT_KEY).reshape(-1))
+        action = self.driver.act(belief, pose, collided)
+        ended = action < 0
+        if ended.any():
+            self._choose(belief, pose, ended)
+            fresh = self.driver.act(belief, pose, collided, rows=ended)
+            action = torch.where(ended, fresh, action)
+        action = torch.where(action < 0, TURN_LEFT, action)
+        tensordict.set("action", action.to(belief.device))
+        return tensordict
+
+
+def save_goal_policy(path: str | Path, net: GoalQNetwork, config: dict, figures: dict) -> None:
+    """Write ``net`` with the config that trained it (``config["goal"]`` the driver's
+    settings, ``config["env"]`` the env's) and ``figures`` (decisions, updates, ...)."""
+    torch.save(
+        {
+            "kind": GOAL_POLICY_KIND,
+            "num_features": len(FEATURES),
+            "model": vars(net.settings),
+            "state_dict": net.state_dict(),
+            "config": config,
+            "figures": figures,
+        },
+        path,
+    )
+
+
+def is_goal_policy(path: str | Path) -> bool:
+    """Whether ``path`` is a file written by :func:`save_goal_policy`."""
+    try:
+        saved = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception:  # not a torch file, or another kind of checkpoint
+        return False
+    return isinstance(saved, dict) and saved.get("kind") == GOAL_POLICY_KIND
+
+
+def load_goal_policy(path: str | Path, params: SimParams) -> GoalPolicy:
+    """The greedy :class:`GoalPolicy` of a file written by :func:`save_goal_policy`, for an env
+    with ``params``.
+
+    Raises:
+        ValueError: the file is not a goal policy, or its network does not fit its features.
+    """
+    saved = torch.load(path, map_location="cpu", weights_only=True)
+    if not isinstance(saved, dict) or saved.get("kind") != GOAL_POLICY_KIND:
+        raise ValueError(f"{path} is not a goal policy (kind {GOAL_POLICY_KIND!r})")
+    if saved["num_features"] != len(FEATURES):
+        raise ValueError(
+            f"{path}: its network reads {saved['num_features']} goal features, the driver "
+            f"lists {len(FEATURES)}"
+        )
+    net = GoalQNetwork(saved["num_features"], GoalQNetSettings(**saved["model"]))
+    net.load_state_dict(saved["state_dict"])
+    settings = GoalDriverSettings(**saved["config"]["goal"])
+    actor = goal_actor(net.eval(), settings.max_candidates)
+    return GoalPolicy(actor, params, settings)

@@ -1,0 +1,182 @@
+"""Train a goal-choosing Double DQN on the goal-level env (``configs/train_goal.yaml``)::
+
+    python -m explore.training.goal env=houseexpo env.num_maps=2000 total_decisions=40000
+
+One decision of :class:`~explore.envs.goal_env.GoalExplorerEnv` picks one of the ``K`` nearest
+frontier clusters and the motion core drives there; the reward is the area found until the next
+decision, discounted per env step. The learner is TorchRL's: ``DQNLoss`` (double-Q, a delayed
+target copied every ``target_update_interval`` updates), its TD(0) target discounted by
+``gamma ** decision_steps`` (the loss's ``steps_to_next_obs``, a semi-MDP), a proportional
+prioritized buffer and a ``Collector`` with epsilon-greedy over the action mask. The network is
+:class:`~explore.agents.goal_qnet.GoalQNetwork`. Policy files
+(:func:`~explore.agents.goal_policy.save_goal_policy`, which ``eval.py`` evaluates as any
+policy) go to ``checkpoints/`` every ``checkpoint_every`` decisions and at the end, with
+``train_log.csv`` beside them.
+"""
+
+import csv
+import logging
+import time
+from pathlib import Path
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+from tensordict.nn import TensorDictSequential
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, TensorDictPrioritizedReplayBuffer
+from torchrl.modules import EGreedyModule
+from torchrl.objectives import DQNLoss, HardUpdate
+from tqdm import tqdm
+
+import explore.config  # noqa: F401  (registers goal_train_schema and the resolvers)
+from explore.agents.dqn import learn_step
+from explore.agents.goal_policy import goal_actor, save_goal_policy
+from explore.agents.goal_qnet import GoalQNetSettings, GoalQNetwork
+from explore.baselines.goal_rows import FEATURES
+from explore.contract import (
+    ACTION_MASK_KEY,
+    DECISION_STEPS_KEY,
+    GOAL_FEATURES_KEY,
+    GOAL_MASK_KEY,
+)
+from explore.envs import GoalEnvSettings, GoalExplorerEnv, GridExplorerEnv
+from explore.pipeline import make_maps, sim_params
+from explore.threads import use_threads
+
+logger = logging.getLogger(__name__)
+
+STORED_KEYS = (
+    GOAL_FEATURES_KEY,
+    GOAL_MASK_KEY,
+    ACTION_MASK_KEY,
+    "action",
+    ("next", GOAL_FEATURES_KEY),
+    ("next", GOAL_MASK_KEY),
+    ("next", ACTION_MASK_KEY),
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+    ("next", "truncated"),
+    ("next", DECISION_STEPS_KEY),
+)
+"""What a transition of the goal env keeps in the replay buffer (no map: about 0.5 KB)."""
+
+
+def make_goal_env(cfg: DictConfig) -> GoalExplorerEnv:
+    """The goal env over ``cfg.num_envs`` rows of the training maps of ``cfg.env`` (the
+    held-out ``eval_id_file`` left out), never ending an episode before its 200 steps."""
+    params = sim_params(cfg.env)
+    base = GridExplorerEnv(
+        make_maps(cfg.env), batch_size=cfg.num_envs, params=params, seed=cfg.seed
+    )
+    settings = GoalEnvSettings(**OmegaConf.to_container(cfg.goal), gamma=cfg.gamma)
+    return GoalExplorerEnv(base, settings)
+
+
+def make_goal_learner(cfg: DictConfig, env: GoalExplorerEnv):
+    """``(network, explorer, loss, target updater, buffer, optimizer)`` of the run."""
+    net = GoalQNetwork(len(FEATURES), GoalQNetSettings(**OmegaConf.to_container(cfg.model)))
+    actor = goal_actor(net, cfg.goal.max_candidates)
+    greedy = EGreedyModule(
+        env.action_spec_unbatched,
+        eps_init=cfg.eps_init,
+        eps_end=cfg.eps_end,
+        annealing_num_steps=cfg.eps_decisions,
+        action_mask_key=ACTION_MASK_KEY,
+    )
+    explorer = TensorDictSequential(actor, greedy)
+    loss = DQNLoss(actor, loss_function="smooth_l1", delay_value=True, double_dqn=True)
+    loss.make_value_estimator(gamma=cfg.gamma)
+    loss.value_estimator.set_keys(steps_to_next_obs=("next", DECISION_STEPS_KEY))
+    updater = HardUpdate(loss, value_network_update_interval=cfg.target_update_interval)
+    buffer = TensorDictPrioritizedReplayBuffer(
+        alpha=cfg.buffer.alpha,
+        beta=cfg.buffer.beta,
+        priority_key="td_error",
+        storage=LazyTensorStorage(cfg.buffer.capacity),
+        batch_size=cfg.buffer.batch_size,
+    )
+    optimizer = torch.optim.Adam(loss.value_network_params.values(True, True), lr=cfg.lr)
+    return net, explorer, greedy, loss, updater, buffer, optimizer
+
+
+def train_goal(cfg: DictConfig, run_dir: Path) -> dict:
+    """Run the training of the module docstring into ``run_dir``; returns the last figures."""
+    use_threads(cfg.threads)
+    torch.manual_seed(cfg.seed)
+    env = make_goal_env(cfg)
+    net, explorer, greedy, loss, updater, buffer, optimizer = make_goal_learner(cfg, env)
+    collector = Collector(
+        env,
+        explorer,
+        frames_per_batch=cfg.decisions_per_batch,
+        total_frames=cfg.total_decisions,
+        init_random_frames=cfg.init_random_decisions,
+        auto_register_policy_transforms=False,
+    )
+    checkpoints = run_dir / "checkpoints"
+    checkpoints.mkdir(parents=True, exist_ok=True)
+    config = OmegaConf.to_container(cfg, resolve=True)
+    decisions, updates, next_save, start = 0, 0, cfg.checkpoint_every, time.perf_counter()
+    figures: dict = {}
+    with (
+        open(run_dir / "train_log.csv", "w", newline="") as log,
+        tqdm(total=cfg.total_decisions, desc="goal decisions", unit="decision") as bar,
+    ):
+        writer = None
+        for data in collector:
+            flat = data.reshape(-1)
+            buffer.extend(flat.select(*STORED_KEYS))
+            decisions += flat.numel()
+            greedy.step(flat.numel())
+            steps = flat.get(("next", DECISION_STEPS_KEY)).float()
+            figures = {
+                "decisions": decisions,
+                "steps_per_decision": steps.mean().item(),
+                "reward_per_step": (flat.get(("next", "reward")).sum() / steps.sum()).item(),
+                "epsilon": greedy.eps.item(),
+            }
+            if decisions >= cfg.init_random_decisions:
+                for _ in range(cfg.updates_per_batch):
+                    figures.update(
+                        learn_step(
+                            buffer,
+                            loss,
+                            optimizer,
+                            cfg.max_grad_norm,
+                            observation_key=GOAL_FEATURES_KEY,
+                        )
+                    )
+                    updater.step()
+                    updates += 1
+            collector.update_policy_weights_()
+            figures.update(updates=updates, seconds=time.perf_counter() - start)
+            if writer is None:
+                writer = csv.DictWriter(log, fieldnames=list(figures), extrasaction="ignore")
+                writer.writeheader()
+            writer.writerow(figures)
+            log.flush()
+            bar.update(flat.numel())
+            bar.set_postfix(
+                td=f"{figures.get('td_error', 0.0):.3f}", eps=f"{figures['epsilon']:.2f}"
+            )
+            if decisions >= next_save:
+                save_goal_policy(checkpoints / f"decisions_{decisions}.pt", net, config, figures)
+                next_save += cfg.checkpoint_every
+    collector.shutdown()
+    save_goal_policy(checkpoints / "last.pt", net, config, figures)
+    logger.info(
+        "trained %d decisions, %d updates in %.0f s", decisions, updates, figures["seconds"]
+    )
+    return figures
+
+
+@hydra.main(config_path="../../configs", config_name="train_goal", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    train_goal(cfg, Path(HydraConfig.get().runtime.output_dir))
+
+
+if __name__ == "__main__":
+    main()
