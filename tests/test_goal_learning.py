@@ -1,0 +1,148 @@
+"""The goal-level learner: its policy of env steps makes the goal env's decisions, a saved
+policy loads back and is evaluated as any policy, and the TD target discounts gamma^k."""
+
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModuleBase
+
+from explore.agents.goal_policy import (
+    GoalPolicy,
+    is_goal_policy,
+    load_goal_policy,
+    save_goal_policy,
+)
+from explore.agents.goal_qnet import GoalQNetSettings, GoalQNetwork
+from explore.baselines.goal_driver import GoalDriverSettings
+from explore.contract import GOAL_FEATURES_KEY, GOAL_MASK_KEY
+from explore.envs import GoalEnvSettings, GoalExplorerEnv, GridExplorerEnv
+from explore.evaluation.lineup import lineup_problems
+from explore.evaluation.protocol import run_episodes
+from explore.maps import procedural_mapset
+from explore.sim.params import SimParams
+from explore.training.goal import make_goal_learner, train_goal
+
+PARAMS = SimParams(coverage_threshold=None)
+K = 8
+
+
+class Nearest(TensorDictModuleBase):
+    """Always the first candidate (the nearest along the robot's path)."""
+
+    in_keys = [GOAL_MASK_KEY]
+    out_keys = ["action"]
+
+    def forward(self, tensordict):
+        tensordict.set("action", torch.zeros(tensordict.batch_size[0], dtype=torch.int64))
+        return tensordict
+
+
+def test_the_policy_of_env_steps_makes_the_goal_envs_decisions():
+    maps = procedural_mapset(3, seed=5)
+    base = GridExplorerEnv(maps, batch_size=3, params=PARAMS, seed=0)
+    env = GoalExplorerEnv(base, GoalEnvSettings(max_candidates=K, gamma=1.0))
+    env.request_starts(torch.arange(3), torch.zeros(3, dtype=torch.int64))  # as run_episodes
+    td = env.reset()
+    decisions = 0
+    while not td["done"].all():
+        td["action"] = torch.zeros(3, dtype=torch.int64)
+        td = env.step(td)["next"]
+        decisions += int((td["decision_steps"] > 0).sum())
+    goal_coverage = td["coverage"].reshape(-1)
+    policy = GoalPolicy(Nearest(), PARAMS, GoalDriverSettings(max_candidates=K))
+    base = GridExplorerEnv(maps, batch_size=3, params=PARAMS, seed=0)
+    curves = run_episodes(policy, base, torch.arange(3), 0, 200)
+    assert torch.equal(curves.coverage[:, -1], goal_coverage)
+    assert policy.decisions == decisions
+
+
+def test_a_saved_goal_policy_loads_back_and_is_evaluated_as_any_policy(tmp_path):
+    torch.manual_seed(0)
+    net = GoalQNetwork(6, GoalQNetSettings(hidden=16))
+    config = {"goal": {"max_candidates": K}}
+    path = tmp_path / "goal.pt"
+    save_goal_policy(path, net, config, {"decisions": 0})
+    assert is_goal_policy(path) and lineup_problems([str(path)]) == []
+    loaded = load_goal_policy(path, PARAMS)
+    features, mask = torch.rand(4, K, 6), torch.rand(4, K) > 0.3
+    mask[:, 0] = True
+    inputs = TensorDict(
+        {GOAL_FEATURES_KEY: features, GOAL_MASK_KEY: mask, "action_mask": mask}, batch_size=[4]
+    )
+    chosen = loaded.chooser(inputs)["action"]
+    expected = net(features, mask).masked_fill(~mask, -torch.inf).argmax(1)
+    assert torch.equal(chosen, expected)
+    maps = procedural_mapset(2, seed=1)
+    curves = run_episodes(loaded, GridExplorerEnv(maps, 2, PARAMS, seed=0), torch.arange(2), 0, 30)
+    assert curves.coverage.shape == (2, 31) and bool((curves.collisions == 0).all())
+
+
+def test_a_file_that_is_not_a_goal_policy_is_refused(tmp_path):
+    path = tmp_path / "other.pt"
+    torch.save({"kind": "something else"}, path)
+    assert not is_goal_policy(path)
+    with pytest.raises(ValueError, match="not a goal policy"):
+        load_goal_policy(path, PARAMS)
+
+
+def test_the_td_target_discounts_the_next_value_by_gamma_to_the_decisions_steps():
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
+        cfg = compose(config_name="train_goal", overrides=["num_envs=2", "env.num_maps=2"])
+    maps = procedural_mapset(2, seed=0)
+    env = GoalExplorerEnv(GridExplorerEnv(maps, 2, PARAMS, seed=0), GoalEnvSettings())
+    loss = make_goal_learner(cfg, env)[3]
+    bias = 2.0  # the target network's value of every goal: its last bias only
+    for key, value in loss.target_value_network_params.flatten_keys(".").items():
+        if not key.endswith("scale"):
+            value.data.fill_(bias if key.endswith("head.2.bias") else 0.0)
+    batch = 3
+    features, mask = torch.rand(batch, K, 6), torch.ones(batch, K, dtype=torch.bool)
+    steps = torch.tensor([[1], [4], [9]])
+    td = TensorDict(
+        {
+            GOAL_FEATURES_KEY: features,
+            GOAL_MASK_KEY: mask,
+            "action_mask": mask,
+            "action": torch.zeros(batch, dtype=torch.int64),
+            "next": {
+                GOAL_FEATURES_KEY: features,
+                GOAL_MASK_KEY: mask,
+                "action_mask": mask,
+                "reward": torch.ones(batch, 1),
+                "done": torch.zeros(batch, 1, dtype=torch.bool),
+                "terminated": torch.zeros(batch, 1, dtype=torch.bool),
+                "decision_steps": steps,
+            },
+        },
+        batch_size=[batch],
+    )
+    target = loss.value_estimator.value_estimate(td, target_params=loss.target_value_network_params)
+    expected = 1.0 + cfg.gamma ** steps.to(torch.float32) * bias
+    assert torch.allclose(target.reshape(-1), expected.reshape(-1))
+
+
+def test_a_short_training_run_writes_its_policies_and_its_log(tmp_path):
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    overrides = [
+        "num_envs=4",
+        "env.num_maps=4",
+        "total_decisions=96",
+        "decisions_per_batch=16",
+        "init_random_decisions=32",
+        "checkpoint_every=48",
+        "buffer.batch_size=16",
+    ]
+    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
+        cfg = compose(config_name="train_goal", overrides=overrides)
+    figures = train_goal(cfg, tmp_path)
+    # learning from the batch that brings the buffer to init_random_decisions on
+    assert figures["decisions"] == 96 and figures["updates"] == 4 * (1 + (96 - 32) // 16)
+    names = sorted(p.name for p in (tmp_path / "checkpoints").iterdir())
+    assert names == ["decisions_48.pt", "decisions_96.pt", "last.pt"]
+    assert all(is_goal_policy(tmp_path / "checkpoints" / n) for n in names)
+    rows = (tmp_path / "train_log.csv").read_text().splitlines()
+    assert len(rows) == 1 + 96 // 16 and rows[0].startswith("decisions,")
