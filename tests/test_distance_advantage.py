@@ -12,8 +12,8 @@ from explore.baselines import (
     NearestFrontierPlanner,
 )
 from explore.contract import FREE, OCCUPIED, UNKNOWN
-from explore.sim.motion import candidate_poses
 from explore.sim.params import SimParams
+from tests.driving import columns_driven as driven
 
 PARAMS = SimParams(coverage_threshold=None)
 
@@ -41,15 +41,8 @@ def corridor_with_a_side_room() -> TensorDict:
 
 
 def columns_driven(planner, steps: int = 24) -> torch.Tensor:
-    """``[steps]`` the robot's column after each of ``planner``'s actions on the belief of
-    :func:`corridor_with_a_side_room`, the robot moved by the kinematics (the belief fixed)."""
-    td = corridor_with_a_side_room()
-    cols = []
-    for _ in range(steps):
-        action = planner(td)["action"]
-        td["pose"] = candidate_poses(td["pose"], PARAMS)[torch.arange(1), action]
-        cols.append(td["pose"][0, 1])
-    return torch.stack(cols)
+    """``[steps]`` the columns ``planner`` drives to on :func:`corridor_with_a_side_room`."""
+    return driven(planner, corridor_with_a_side_room(), PARAMS, steps)
 
 
 START_COL = 121.5

@@ -12,8 +12,8 @@ from explore.baselines import PLANNERS
 from explore.contract import FREE, FREE_PRIOR_KEY, OCCUPIED, UNKNOWN
 from explore.prediction import MapPredictor, predict_free
 from explore.prediction.free_prior import FreePriorModule, WithFreePrior
-from explore.sim.motion import candidate_poses
 from explore.sim.params import SimParams
+from tests.driving import columns_driven
 
 PARAMS = SimParams(coverage_threshold=None)
 START_COL = 121.5
@@ -39,18 +39,6 @@ def open_corridor(prior_west: float, prior_east: float) -> TensorDict:
     )
 
 
-def columns_driven(planner, td: TensorDict, steps: int = 20) -> torch.Tensor:
-    """``[steps]`` the robot's column after each of ``planner``'s actions on ``td``'s belief,
-    the robot moved by the kinematics (the belief fixed: a plan used up without revealing its
-    target is given up, so only the first plan says where the rule chose to go)."""
-    cols = []
-    for _ in range(steps):
-        action = planner(td)["action"]
-        td["pose"] = candidate_poses(td["pose"], PARAMS)[torch.arange(1), action]
-        cols.append(td["pose"][0, 1])
-    return torch.stack(cols)
-
-
 @pytest.mark.parametrize(
     ("name", "values"),
     [
@@ -61,9 +49,9 @@ def columns_driven(planner, td: TensorDict, steps: int = 20) -> torch.Tensor:
 )
 def test_the_gain_term_follows_the_prior_to_the_end_that_is_free(name, values):
     planner = PLANNERS.build(name, PARAMS, **values, reads_free_prior=True)
-    east = columns_driven(planner, open_corridor(prior_west=0.0, prior_east=1.0), steps=12)
+    east = columns_driven(planner, open_corridor(prior_west=0.0, prior_east=1.0), PARAMS, 12)
     planner = PLANNERS.build(name, PARAMS, **values, reads_free_prior=True)
-    west = columns_driven(planner, open_corridor(prior_west=1.0, prior_east=0.0), steps=12)
+    west = columns_driven(planner, open_corridor(prior_west=1.0, prior_east=0.0), PARAMS, 12)
     assert east.min() >= START_COL and east.max() > START_COL + 40
     assert west.max() <= START_COL and west.min() < START_COL - 40
 
@@ -72,8 +60,8 @@ def test_a_prior_of_one_everywhere_is_the_belief_only_rule():
     belief_only = PLANNERS.build("info_gain_frontier", PARAMS)
     with_prior = PLANNERS.build("info_gain_frontier", PARAMS, reads_free_prior=True)
     td = open_corridor(1.0, 1.0)
-    expected = columns_driven(belief_only, td.exclude(FREE_PRIOR_KEY))
-    assert torch.equal(columns_driven(with_prior, open_corridor(1.0, 1.0)), expected)
+    expected = columns_driven(belief_only, td.exclude(FREE_PRIOR_KEY), PARAMS, 20)
+    assert torch.equal(columns_driven(with_prior, open_corridor(1.0, 1.0), PARAMS, 20), expected)
 
 
 def test_a_planner_that_reads_the_prior_says_so_when_it_is_missing():
@@ -137,11 +125,11 @@ def test_with_free_prior_is_one_policy_that_resets_both():
 
 def test_clusters_expected_to_reveal_too_little_are_left_out_of_the_nearest_choice():
     nearest = PLANNERS.build("nearest_frontier", PARAMS)
-    east = columns_driven(nearest, open_corridor(prior_west=1.0, prior_east=0.0), steps=12)
+    east = columns_driven(nearest, open_corridor(prior_west=1.0, prior_east=0.0), PARAMS, 12)
     filtered = PLANNERS.build(
         "nearest_frontier", PARAMS, reads_free_prior=True, min_expected_gain_m2=1.0
     )
-    west = columns_driven(filtered, open_corridor(prior_west=1.0, prior_east=0.0), steps=12)
+    west = columns_driven(filtered, open_corridor(prior_west=1.0, prior_east=0.0), PARAMS, 12)
     assert east.min() >= START_COL and east.max() > START_COL + 40
     assert west.max() <= START_COL and west.min() < START_COL - 40
 

@@ -8,7 +8,6 @@ there, step by step, until the goal ends (kernels: :mod:`explore.baselines.goal_
 only the belief, the pose and the collision flag, never the true map.
 """
 
-import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,9 +25,8 @@ from explore.baselines.motion_planners import NearestFrontierPlanner, NearestFro
 from explore.baselines.motion_rows import (
     RowMemo,
     RowState,
-    ThreadScratch,
+    ScratchByThread,
     row_state,
-    thread_scratch,
 )
 from explore.baselines.settings_checks import check_within
 from explore.sim.kernels import over_rows
@@ -90,7 +88,7 @@ class GoalDriver:
         self._state: RowState | None = None
         self._memo: RowMemo | None = None
         self._goals: GoalState | None = None
-        self._scratch: dict[int, tuple[ThreadScratch, list[int]]] = {}
+        self._scratch: ScratchByThread | None = None
 
     # ------------------------------------------------------------------ state
     def _ensure_state(self, num: int, height: int, width: int) -> None:
@@ -101,17 +99,9 @@ class GoalDriver:
         self._state = row_state(num, height, width)
         self._memo = _empty_memo(num)
         self._goals = goal_state(num, height, width, self.max_candidates)
-        self._scratch = {}
-
-    def _thread_scratch(self, height: int, width: int) -> tuple[ThreadScratch, list[int]]:
-        """The calling thread's search scratch and its next stamp (a one-element list)."""
-        ident = threading.get_ident()
-        if ident not in self._scratch:
-            scratch = thread_scratch(
-                height, width, self.tables.num_headings, self.settings.max_expansions
-            )
-            self._scratch[ident] = (scratch, [0])
-        return self._scratch[ident]
+        self._scratch = ScratchByThread(
+            height, width, self.tables.num_headings, self.settings.max_expansions
+        )
 
     def _listed(self, what: str) -> GoalState:
         """The goal state, once :meth:`candidates` has made it."""
@@ -211,7 +201,7 @@ class GoalDriver:
         goals.goal[rows_np], goals.fresh[rows_np], goals.driving[rows_np] = -1, False, False
 
         def run(part: slice) -> None:
-            scratch, stamp = self._thread_scratch(height, width)
+            scratch, stamp = self._scratch.mine()
             stamp[0] = candidate_rows(
                 belief_np,
                 prior,
@@ -276,7 +266,7 @@ class GoalDriver:
         action = np.full(num, -1, dtype=np.int64)
 
         def run(part: slice) -> None:
-            scratch, stamp = self._thread_scratch(height, width)
+            scratch, stamp = self._scratch.mine()
             stamp[0] = drive_rows(
                 belief_np,
                 pos,

@@ -18,7 +18,6 @@ import numba
 import numpy as np
 
 from explore.baselines.geodesic import FAR, SIDE, field_open, geodesic
-from explore.baselines.map_layers import label_clusters
 from explore.baselines.motion_rows import (
     PlannerConfig,
     RowMemo,
@@ -29,9 +28,11 @@ from explore.baselines.motion_rows import (
     _mean_cluster_distance_m,
     _search,
     _update_row,
+    forgive,
+    row_clusters,
 )
 from explore.baselines.motion_search import SearchTables
-from explore.contract import TURN_LEFT, UNKNOWN
+from explore.contract import TURN_LEFT
 
 FEATURES = ("path_m", "gain_m2", "size_m", "spread_m", "forward_m", "left_m")
 """The features of a candidate goal, in order (:func:`candidate_rows`)."""
@@ -86,36 +87,10 @@ def _frontier_clusters(
     blacklist forgiven first when none is left and the known map has grown by
     ``forgive_cells`` since the last forgiveness (the planners' stage 4). Returns them and the
     next stamp."""
-    blacklist = state.blacklist[b]
-    stamp += 1
-    cells, starts = label_clusters(
-        state.frontier[b],
-        blacklist,
-        config.min_cells,
-        state.box[b],
-        scratch.label_seen,
-        stamp,
-        scratch.label_buffer,
-    )
-    if starts.shape[0] > 1 or not blacklist.any():
+    cells, starts, stamp = row_clusters(b, state, config, scratch, stamp)
+    if starts.shape[0] > 1 or not forgive(b, belief, state, config):
         return cells, starts, stamp
-    known = 0
-    for value in belief.reshape(-1):
-        known += value != UNKNOWN
-    if known < state.known_at_forgive[b] + config.forgive_cells:
-        return cells, starts, stamp
-    blacklist[:] = False
-    state.known_at_forgive[b] = known
-    stamp += 1
-    cells, starts = label_clusters(
-        state.frontier[b],
-        blacklist,
-        config.min_cells,
-        state.box[b],
-        scratch.label_seen,
-        stamp,
-        scratch.label_buffer,
-    )
+    cells, starts, stamp = row_clusters(b, state, config, scratch, stamp)
     return cells, starts, stamp
 
 

@@ -58,7 +58,6 @@ has a way back; a row whose plans all fail turns in place (no goal) instead of w
 """
 
 import math
-import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -76,11 +75,10 @@ from explore.baselines.motion_rows import (
     PlannerConfig,
     RowMemo,
     RowState,
-    ThreadScratch,
+    ScratchByThread,
     row_memo,
     row_state,
     step_rows,
-    thread_scratch,
 )
 from explore.baselines.motion_search import (
     SearchConfig,
@@ -280,7 +278,7 @@ class MotionFrontierPlanner(TensorDictModuleBase):
         self._state: RowState | None = None
         self._memo: RowMemo | None = None
         # each stepping thread's search scratch (over_rows), by thread id, and its next stamp
-        self._scratch: dict[int, tuple[ThreadScratch, list[int]]] = {}
+        self._scratch: ScratchByThread | None = None
 
     def _objective_weights(self) -> dict[str, float]:
         """The objective's weights, by name (:data:`OBJECTIVE_WEIGHTS`; those not given are 0)."""
@@ -334,18 +332,9 @@ class MotionFrontierPlanner(TensorDictModuleBase):
             raise ValueError(f"maps of {height}x{width} cells are too large for the planner")
         self._state = row_state(num, height, width)
         self._memo = row_memo(num, self.tables.num_headings)
-        self._scratch = {}
-
-    def _thread_scratch(self, height: int, width: int) -> tuple[ThreadScratch, list[int]]:
-        """The calling thread's search scratch for ``height x width`` maps, made on its first
-        call since the state was made, and its next search stamp (a one-element list)."""
-        ident = threading.get_ident()
-        if ident not in self._scratch:
-            scratch = thread_scratch(
-                height, width, self.tables.num_headings, self.settings.max_expansions
-            )
-            self._scratch[ident] = (scratch, [0])
-        return self._scratch[ident]
+        self._scratch = ScratchByThread(
+            height, width, self.tables.num_headings, self.settings.max_expansions
+        )
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         belief_t = tensordict.get(BELIEF_KEY)
@@ -370,7 +359,7 @@ class MotionFrontierPlanner(TensorDictModuleBase):
 
         def step(rows: slice) -> None:
             """:func:`step_rows` of ``rows`` on this thread's scratch."""
-            scratch, stamp = self._thread_scratch(height, width)
+            scratch, stamp = self._scratch.mine()
             stamp[0] = step_rows(
                 belief[rows],
                 prior[rows],

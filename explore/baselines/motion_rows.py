@@ -9,6 +9,7 @@ thread's scratch (:class:`ThreadScratch`) and the planner's constants (:class:`P
 """
 
 import math
+import threading
 from typing import NamedTuple
 
 import numba
@@ -258,6 +259,23 @@ def thread_scratch(
     )
 
 
+class ScratchByThread:
+    """Each calling thread's :class:`ThreadScratch` for ``height x width`` maps and its next
+    search stamp, made on the thread's first :meth:`mine` (rows stepped by several threads
+    each search on their own buffers)."""
+
+    def __init__(self, height: int, width: int, num_headings: int, max_expansions: int) -> None:
+        self.shape = (height, width, num_headings, max_expansions)
+        self._by_thread: dict[int, tuple[ThreadScratch, list[int]]] = {}
+
+    def mine(self) -> tuple[ThreadScratch, list[int]]:
+        """The calling thread's scratch and next stamp (a one-element list to update)."""
+        ident = threading.get_ident()
+        if ident not in self._by_thread:
+            self._by_thread[ident] = (thread_scratch(*self.shape), [0])
+        return self._by_thread[ident]
+
+
 # ---------------------------------------------------------------------- kernels
 
 
@@ -477,6 +495,43 @@ def _commit(
 
 
 @numba.njit(cache=True, nogil=True)
+def row_clusters(
+    b: int, state: RowState, config: PlannerConfig, scratch: ThreadScratch, stamp: int
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Row ``b``'s frontier clusters of at least ``min_cells`` cells, not blacklisted
+    (:func:`label_clusters`: ``cells``, ``starts``), and the next stamp."""
+    stamp += 1
+    cells, starts = label_clusters(
+        state.frontier[b],
+        state.blacklist[b],
+        config.min_cells,
+        state.box[b],
+        scratch.label_seen,
+        stamp,
+        scratch.label_buffer,
+    )
+    return cells, starts, stamp
+
+
+@numba.njit(cache=True, nogil=True)
+def forgive(b: int, belief: np.ndarray, state: RowState, config: PlannerConfig) -> bool:
+    """Stage 4's forgiveness for row ``b`` with no cluster left: clear its blacklist when it
+    has one and the known map has grown by ``forgive_cells`` since the last forgiveness (so
+    never twice on the same map). Returns whether it did."""
+    blacklist = state.blacklist[b]
+    if not blacklist.any():
+        return False
+    known = 0
+    for value in belief.reshape(-1):
+        known += value != UNKNOWN
+    if known < state.known_at_forgive[b] + config.forgive_cells:
+        return False
+    blacklist[:] = False
+    state.known_at_forgive[b] = known
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
 def _uses_memo(config: PlannerConfig) -> bool:
     """Whether a row's search may be kept for the next (:data:`NEAREST` over every cluster:
     its targets depend on the layers alone)."""
@@ -504,24 +559,10 @@ def _targets(
         sources = memo.sources[b, : memo.count[b]].copy()
         field_restore(robot[0], memo.cells[b], memo.dist[b], memo.meta[b], scratch.field)
         return _FOUND, sources, stamp
-    stamp += 1
     blacklist = state.blacklist[b]
-    cells, starts = label_clusters(
-        state.frontier[b],
-        blacklist,
-        config.min_cells,
-        state.box[b],
-        scratch.label_seen,
-        stamp,
-        scratch.label_buffer,
-    )
+    cells, starts, stamp = row_clusters(b, state, config, scratch, stamp)
     if starts.shape[0] == 1:  # no cluster
-        known = 0
-        for value in belief.reshape(-1):
-            known += value != UNKNOWN
-        if blacklist.any() and known >= state.known_at_forgive[b] + config.forgive_cells:
-            blacklist[:] = False  # 4. forgive once per map
-            state.known_at_forgive[b] = known
+        if forgive(b, belief, state, config):
             memo.valid[b] = False
             return _FORGIVEN, nothing, stamp
         return _NONE_LEFT, nothing, stamp

@@ -309,7 +309,15 @@ class GridExplorerEnv(EnvBase):
         action = tensordict.get("action").reshape(-1).to(torch.int64)
         if self.kernel == "numba":
             return self._fused_step(action)
-        self._position, self._heading, self._collided = move(
+        self._position, self._heading, self._collided = self._moved(action)
+        newly_known, crop = self._sense()
+        reward = newly_known.to(torch.float32) * self.params.cell_area_m2
+        return self._observation(crop, reward)
+
+    def _moved(self, action: torch.Tensor):
+        """Every robot's ``(position, heading, collided)`` after ``action`` ``[B]`` (the torch
+        kernel's motion, with the env's collision sub-steps)."""
+        return move(
             self._world.view(-1),
             self._position,
             self._heading,
@@ -318,9 +326,6 @@ class GridExplorerEnv(EnvBase):
             self.grid_shape,
             self.params,
         )
-        newly_known, crop = self._sense()
-        reward = newly_known.to(torch.float32) * self.params.cell_area_m2
-        return self._observation(crop, reward)
 
     def advance(self, action: torch.Tensor, rows: torch.Tensor) -> TensorDictBase:
         """One simulator step of only the robots ``rows``; the others stay as they are.
@@ -353,15 +358,7 @@ class GridExplorerEnv(EnvBase):
             out = self._fused_outputs(rows_np)
             self._fused_run(rows_np, out, action=action.contiguous().cpu().numpy())
             return self._fused_tensordict(out, reward=True)
-        position, heading, collided = move(
-            self._world.view(-1),
-            self._position,
-            self._heading,
-            action,
-            self._disc,
-            self.grid_shape,
-            self.params,
-        )
+        position, heading, collided = self._moved(action)
         self._position = torch.where(stepped[:, None], position, self._position)
         self._heading = torch.where(stepped, heading, self._heading)
         self._collided = torch.where(stepped, collided, self._collided)

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import torch
+from hydra import compose, initialize_config_dir
 from omegaconf import DictConfig, OmegaConf
 
 from explore.config import CheckConfig, ConfigError, validate_eval_config
@@ -27,10 +28,13 @@ from explore.evaluation.paired import paired_differences, paired_markdown
 from explore.evaluation.protocol import EpisodeCurves, evaluate
 from explore.evaluation.report import write_gif, write_report
 from explore.maps import MapSet
-from explore.pipeline import eval_env_config, load_maps
+from explore.pipeline import eval_env_config, load_maps, sim_params
+from explore.sim.params import SimParams
 from explore.threads import use_threads
 
 logger = logging.getLogger(__name__)
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
 def validate_eval_run(cfg: DictConfig) -> None:
@@ -66,6 +70,15 @@ def load_eval_maps(cfg: DictConfig) -> MapSet:
         ids=list(selection.ids) if selection.ids is not None else None,
         limit=selection.limit,
     )
+
+
+def eval_setup(overrides: list[str]) -> tuple[DictConfig, MapSet, SimParams]:
+    """``configs/eval.yaml`` composed with ``overrides`` (maps, env), its maps and the
+    evaluation's simulator parameters (no early termination, the ``steps`` budget): what a
+    tool that runs its own episodes on the evaluation's houses starts from."""
+    with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
+        cfg = compose(config_name="eval", overrides=overrides)
+    return cfg, load_eval_maps(cfg), sim_params(eval_env_config(cfg.env, cfg.steps))
 
 
 def run_evaluation(cfg: DictConfig, out_dir: str | Path) -> dict:

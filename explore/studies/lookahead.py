@@ -26,7 +26,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import step_mdp
 from tqdm import tqdm
@@ -35,8 +34,7 @@ from explore.baselines import BASELINES, make_baseline
 from explore.contract import ACTION_MASK_KEY, COVERAGE_KEY
 from explore.envs.grid_explorer import GridExplorerEnv
 from explore.evaluation.metrics import coverage_auc
-from explore.evaluation.runner import load_eval_maps
-from explore.pipeline import eval_env_config, sim_params
+from explore.evaluation.runner import eval_setup
 from explore.threads import use_threads
 
 
@@ -185,11 +183,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("overrides", nargs="*", help="configs/eval.yaml overrides (maps, env)")
     args = parser.parse_args(argv)
     use_threads(args.threads)
-    configs = Path(__file__).resolve().parents[2] / "configs"
-    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
-        cfg = compose(config_name="eval", overrides=args.overrides)
-    maps = load_eval_maps(cfg)
-    params = sim_params(eval_env_config(cfg.env, cfg.steps))
+    cfg, maps, params = eval_setup(args.overrides)
     planner = make_baseline(args.planner, params)
     env = GridExplorerEnv(maps, batch_size=3 * len(maps), params=params, seed=cfg.seed)
     trials = min(args.trial_steps or cfg.steps, cfg.steps)

@@ -27,7 +27,6 @@ import time
 from pathlib import Path
 
 import torch
-from hydra import compose, initialize_config_dir
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
@@ -37,8 +36,7 @@ from explore.envs.grid_explorer import GridExplorerEnv
 from explore.evaluation.metrics import COVERAGE_STEPS, per_map_metrics, size_terciles, summarise
 from explore.evaluation.paired import paired_differences
 from explore.evaluation.protocol import evaluate
-from explore.evaluation.runner import load_eval_maps
-from explore.pipeline import eval_env_config, sim_params
+from explore.evaluation.runner import eval_setup
 from explore.prediction.free_prior import WithFreePrior, with_predicted_prior
 from explore.prediction.model import load_predictor
 from explore.prediction.transform import SHIPPED_WEIGHTS
@@ -159,11 +157,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("overrides", nargs="*", help="configs/eval.yaml overrides (maps, env)")
     args = parser.parse_args(argv)
     use_threads(args.threads)
-    configs = Path(__file__).resolve().parents[2] / "configs"
-    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
-        cfg = compose(config_name="eval", overrides=args.overrides)
-    maps = load_eval_maps(cfg)
-    params = sim_params(eval_env_config(cfg.env, cfg.steps))
+    cfg, maps, params = eval_setup(args.overrides)
     map_index = torch.arange(len(maps))
     terciles = size_terciles(maps.component_free_cells.to(torch.float32))
     runs = {label(args.reference, {}, "belief"): (args.reference, {}, "belief")}
