@@ -28,6 +28,7 @@ from explore.baselines.motion_rows import (
     _mean_cluster_distance_m,
     _search,
     _update_row,
+    adopt_plan,
     forgive,
     row_clusters,
 )
@@ -270,18 +271,8 @@ def _start_goal(
     actions, positions, headings, u, stamp = _search(
         b, belief, pos, heading, sources, False, state, memo, tables, config, scratch, stamp
     )
-    count = actions.shape[0]
-    if count == 0 or count > state.plan.shape[1]:
-        for i in range(sources.shape[0]):
-            state.blacklist[b].reshape(-1)[sources[i]] = True
+    if not adopt_plan(b, sources, actions, positions, headings, u, state):
         return -1, stamp
-    state.plan[b, :count] = actions
-    state.plan_position[b, :count] = positions
-    state.plan_heading[b, :count] = headings
-    state.plan_len[b] = count
-    state.plan_pos[b] = 1
-    state.timer[b] = 1
-    state.target_u[b] = u
     return actions[0], stamp
 
 

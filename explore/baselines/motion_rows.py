@@ -664,6 +664,34 @@ def _remember(
 
 
 @numba.njit(cache=True, nogil=True)
+def adopt_plan(
+    b: int,
+    sources: np.ndarray,
+    actions: np.ndarray,
+    positions: np.ndarray,
+    headings: np.ndarray,
+    u: int,
+    state: RowState,
+) -> bool:
+    """Make a search's result row ``b``'s plan (to reveal flat cell ``u``); a search that found
+    nothing, or a plan longer than :data:`MAX_PLAN`, blacklists its target cells ``sources``
+    instead. Returns whether the plan was adopted."""
+    count = actions.shape[0]
+    if count == 0 or count > state.plan.shape[1]:
+        for i in range(sources.shape[0]):
+            state.blacklist[b].reshape(-1)[sources[i]] = True
+        return False
+    state.plan[b, :count] = actions
+    state.plan_position[b, :count] = positions
+    state.plan_heading[b, :count] = headings
+    state.plan_len[b] = count
+    state.plan_pos[b] = 1
+    state.timer[b] = 1
+    state.target_u[b] = u
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
 def _replan(
     b: int,
     belief: np.ndarray,
@@ -704,19 +732,9 @@ def _replan(
         )
         if _uses_memo(config):
             _remember(b, sources, memo, scratch, stamp)
-        count = actions.shape[0]
-        if count == 0 or count > state.plan.shape[1]:
-            for i in range(sources.shape[0]):
-                state.blacklist[b].reshape(-1)[sources[i]] = True
+        if not adopt_plan(b, sources, actions, positions, headings, u, state):
             memo.valid[b] = False
             continue
-        state.plan[b, :count] = actions
-        state.plan_position[b, :count] = positions
-        state.plan_heading[b, :count] = headings
-        state.plan_len[b] = count
-        state.plan_pos[b] = 1
-        state.timer[b] = 1
-        state.target_u[b] = u
         act = actions[0]
         break
     state.no_goal[b] = state.plan_len[b] == 0
