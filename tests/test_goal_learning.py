@@ -145,4 +145,5 @@ def test_a_short_training_run_writes_its_policies_and_its_log(tmp_path):
     assert names == ["decisions_48.pt", "decisions_96.pt", "last.pt"]
     assert all(is_goal_policy(tmp_path / "checkpoints" / n) for n in names)
     rows = (tmp_path / "train_log.csv").read_text().splitlines()
-    assert len(rows) == 1 + 96 // 16 and rows[0].startswith("decisions,")
+    assert len(rows) == 1 + 96 // 16 and rows[0].startswith("decisions,updates,")
+    assert rows[1].split(",")[-1] == "" and rows[-1].split(",")[-1] != ""  # q_taken once learning

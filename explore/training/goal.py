@@ -62,6 +62,19 @@ STORED_KEYS = (
     ("next", DECISION_STEPS_KEY),
 )
 """What a transition of the goal env keeps in the replay buffer (no map: about 0.5 KB)."""
+LOG_FIELDS = (
+    "decisions",
+    "updates",
+    "seconds",
+    "steps_per_decision",
+    "reward_per_step",
+    "epsilon",
+    "loss",
+    "td_error",
+    "grad_norm",
+    "q_taken",
+)
+"""The columns of ``train_log.csv`` (the learner's are empty before learning starts)."""
 
 
 def make_goal_env(cfg: DictConfig) -> GoalExplorerEnv:
@@ -125,7 +138,8 @@ def train_goal(cfg: DictConfig, run_dir: Path) -> dict:
         open(run_dir / "train_log.csv", "w", newline="") as log,
         tqdm(total=cfg.total_decisions, desc="goal decisions", unit="decision") as bar,
     ):
-        writer = None
+        writer = csv.DictWriter(log, fieldnames=LOG_FIELDS, extrasaction="ignore")
+        writer.writeheader()
         for data in collector:
             flat = data.reshape(-1)
             buffer.extend(flat.select(*STORED_KEYS))
@@ -153,9 +167,6 @@ def train_goal(cfg: DictConfig, run_dir: Path) -> dict:
                     updates += 1
             collector.update_policy_weights_()
             figures.update(updates=updates, seconds=time.perf_counter() - start)
-            if writer is None:
-                writer = csv.DictWriter(log, fieldnames=list(figures), extrasaction="ignore")
-                writer.writeheader()
             writer.writerow(figures)
             log.flush()
             bar.update(flat.numel())
