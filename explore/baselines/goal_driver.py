@@ -183,7 +183,7 @@ class GoalDriver:
             the candidates listed) and ``mask [B, K]`` bool: True exactly where a candidate is
             listed; the candidates are in order of path length.
         """
-        belief_np, pos, heading, angle = self._inputs(belief, pose)
+        belief_np, pos, _, angle = self._inputs(belief, pose)
         num, height, width = belief_np.shape
         if free_prior is None:
             prior = np.zeros((num, 0, 0), dtype=np.float32)
@@ -206,7 +206,6 @@ class GoalDriver:
                 belief_np,
                 prior,
                 pos,
-                heading,
                 angle,
                 rows_np[part],
                 self._state,

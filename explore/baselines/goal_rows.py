@@ -35,7 +35,7 @@ from explore.baselines.motion_rows import (
 from explore.baselines.motion_search import SearchTables
 from explore.contract import TURN_LEFT
 
-FEATURES = ("path_m", "gain_m2", "size_m", "spread_m", "forward_m", "left_m", "nearest_pose")
+FEATURES = ("path_m", "gain_m2", "size_m", "spread_m", "forward_m", "left_m")
 """The features of a candidate goal, in order (:func:`candidate_rows`)."""
 MAX_CANDIDATES = 127
 """Most candidates a row can list (their index is kept in an int8 map)."""
@@ -132,54 +132,14 @@ def _nearest_clusters(near_d: np.ndarray, most: int) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
-def _nearest_pose_cluster(
-    b: int,
-    belief: np.ndarray,
-    pos: np.ndarray,
-    heading: int,
-    robot: int,
-    cells: np.ndarray,
-    starts: np.ndarray,
-    state: RowState,
-    memo: RowMemo,
-    tables: SearchTables,
-    config: PlannerConfig,
-    scratch: ThreadScratch,
-    stamp: int,
-) -> tuple[int, int]:
-    """The cluster ``nearest_frontier`` would go to: the one whose frontier cell lies next to
-    the unknown cell that the nearest viewing pose over every cluster reveals (one search, as
-    the planner's). Returns ``(that cluster, or -1 when no pose is found; the next stamp)``."""
-    width = belief.shape[1]
-    sources = np.sort(cells)
-    slack = int((config.search.offset + 2 * config.search.reach) * SIDE)
-    field_open(sources, False, robot, slack, scratch.field)
-    actions, _, _, u, stamp = _search(
-        b, belief, pos, heading, sources, False, state, memo, tables, config, scratch, stamp
-    )
-    if actions.shape[0] == 0 or u < 0:
-        return -1, stamp
-    best, best_d2 = -1, np.inf
-    for k in range(starts.shape[0] - 1):
-        for i in range(starts[k], starts[k + 1]):
-            d2 = (cells[i] // width - u // width) ** 2 + (cells[i] % width - u % width) ** 2
-            if d2 < best_d2:
-                best, best_d2 = k, d2
-    return best, stamp
-
-
-@numba.njit(cache=True, nogil=True)
 def _list_candidates(
     b: int,
     belief: np.ndarray,
     prior: np.ndarray,
     pos: np.ndarray,
-    heading: int,
     angle: float,
     state: RowState,
-    memo: RowMemo,
     goals: GoalState,
-    tables: SearchTables,
     config: PlannerConfig,
     scratch: ThreadScratch,
     stamp: int,
@@ -195,21 +155,6 @@ def _list_candidates(
     robot_dist = geodesic(belief, state.fits[b], robot, True, -1, 0)
     near, near_d = _nearest_cells(cells, starts, robot_dist)
     order = _nearest_clusters(near_d, goals.cell.shape[1])
-    first, stamp = _nearest_pose_cluster(
-        b,
-        belief,
-        pos,
-        heading,
-        robot[0],
-        cells,
-        starts,
-        state,
-        memo,
-        tables,
-        config,
-        scratch,
-        stamp,
-    )
     candidate = goals.candidate[b].reshape(-1)
     candidate[:] = -1
     goals.cell[b] = -1
@@ -231,7 +176,6 @@ def _list_candidates(
         )
         features[b, j, 4] = (d_row * forward_r + d_col * forward_c) * cell_m
         features[b, j, 5] = (-d_row * forward_c + d_col * forward_r) * cell_m
-        features[b, j, 6] = 1.0 if k == first else 0.0
         mask[b, j] = True
     goals.count[b] = order.shape[0]
     return stamp
@@ -242,7 +186,6 @@ def candidate_rows(
     belief: np.ndarray,
     free_prior: np.ndarray,
     pos: np.ndarray,
-    heading: np.ndarray,
     angle: np.ndarray,
     rows: np.ndarray,
     state: RowState,
@@ -267,13 +210,11 @@ def candidate_rows(
     ``free_prior`` probability of free, or 1 when ``free_prior`` is ``[B, 0, 0]``), m^2;
     ``size_m`` the cluster's cells x cell size, m; ``spread_m`` its mean geodesic distance to
     the other clusters, m; ``forward_m``, ``left_m`` the offset from the robot to ``c`` in the
-    robot's frame (ahead, to its left), m; ``nearest_pose`` 1 for the cluster that
-    ``nearest_frontier`` would go to (:func:`_nearest_pose_cluster`), else 0.
+    robot's frame (ahead, to its left), m.
 
     Args:
-        belief: ``[B, H, W]`` uint8; pos: ``[B, 2]`` float32 padded positions; heading:
-            ``[B]`` int64 heading indices and angle: ``[B]`` float64 the same in rad; rows:
-            ``[R]`` int64 distinct rows.
+        belief: ``[B, H, W]`` uint8; pos: ``[B, 2]`` float32 padded positions; angle: ``[B]``
+            float64 headings, rad; rows: ``[R]`` int64 distinct rows.
     """
     margin = config.margin
     for b in rows:
@@ -286,12 +227,9 @@ def candidate_rows(
             belief[b],
             free_prior[b],
             pos[b],
-            heading[b],
             angle[b],
             state,
-            memo,
             goals,
-            tables,
             config,
             scratch,
             stamp,
