@@ -17,6 +17,7 @@ from explore.agents.goal_policy import (
 )
 from explore.agents.goal_qnet import GoalQNetSettings, GoalQNetwork
 from explore.baselines.goal_driver import GoalDriverSettings
+from explore.baselines.goal_rows import FEATURES
 from explore.contract import GOAL_FEATURES_KEY, GOAL_MASK_KEY
 from explore.envs import GoalEnvSettings, GoalExplorerEnv, GridExplorerEnv
 from explore.evaluation.lineup import lineup_problems
@@ -61,13 +62,13 @@ def test_the_policy_of_env_steps_makes_the_goal_envs_decisions():
 
 def test_a_saved_goal_policy_loads_back_and_is_evaluated_as_any_policy(tmp_path):
     torch.manual_seed(0)
-    net = GoalQNetwork(6, GoalQNetSettings(hidden=16))
+    net = GoalQNetwork(len(FEATURES), GoalQNetSettings(hidden=16))
     config = {"goal": {"max_candidates": K}}
     path = tmp_path / "goal.pt"
     save_goal_policy(path, net, config, {"decisions": 0})
     assert is_goal_policy(path) and lineup_problems([str(path)]) == []
     loaded = load_goal_policy(path, PARAMS)
-    features, mask = torch.rand(4, K, 6), torch.rand(4, K) > 0.3
+    features, mask = torch.rand(4, K, len(FEATURES)), torch.rand(4, K) > 0.3
     mask[:, 0] = True
     inputs = TensorDict(
         {GOAL_FEATURES_KEY: features, GOAL_MASK_KEY: mask, "action_mask": mask}, batch_size=[4]
@@ -80,11 +81,14 @@ def test_a_saved_goal_policy_loads_back_and_is_evaluated_as_any_policy(tmp_path)
     assert curves.coverage.shape == (2, 31) and bool((curves.collisions == 0).all())
 
 
-def test_a_file_that_is_not_a_goal_policy_is_refused(tmp_path):
+def test_a_file_that_is_not_a_goal_policy_or_does_not_fit_is_refused(tmp_path):
     path = tmp_path / "other.pt"
     torch.save({"kind": "something else"}, path)
     assert not is_goal_policy(path)
     with pytest.raises(ValueError, match="not a goal policy"):
+        load_goal_policy(path, PARAMS)
+    save_goal_policy(path, GoalQNetwork(len(FEATURES) - 1), {"goal": {}}, {})
+    with pytest.raises(ValueError, match="goal features"):
         load_goal_policy(path, PARAMS)
 
 
@@ -100,7 +104,7 @@ def test_the_td_target_discounts_the_next_value_by_gamma_to_the_decisions_steps(
         if not key.endswith("scale"):
             value.data.fill_(bias if key.endswith("head.2.bias") else 0.0)
     batch = 3
-    features, mask = torch.rand(batch, K, 6), torch.ones(batch, K, dtype=torch.bool)
+    features, mask = torch.rand(batch, K, len(FEATURES)), torch.ones(batch, K, dtype=torch.bool)
     steps = torch.tensor([[1], [4], [9]])
     td = TensorDict(
         {

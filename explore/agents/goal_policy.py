@@ -133,7 +133,7 @@ def save_goal_policy(path: str | Path, net: GoalQNetwork, config: dict, figures:
     torch.save(
         {
             "kind": GOAL_POLICY_KIND,
-            "num_features": len(FEATURES),
+            "num_features": net.embed[0].in_features,
             "model": vars(net.settings),
             "state_dict": net.state_dict(),
             "config": config,
