@@ -11,3 +11,7 @@ defaults:
 hydra:
   run:
     dir: ${explore.or:${output_dir},outputs/goal/${now:%Y-%m-%d}/${now:%H-%M-%S}}
+  callbacks:
+    check_config:           # every range, id list and setting, before the run directory is created
+      _target_: explore.config.CheckConfig
+      schema: goal_train

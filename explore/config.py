@@ -637,6 +637,31 @@ def train_config_problems(cfg: DictConfig) -> list[str]:
     return problems
 
 
+def goal_train_config_problems(cfg: DictConfig) -> list[str]:
+    """Every impossible value of a ``configs/train_goal.yaml`` config, one message each."""
+    problems = range_problems(cfg, GoalTrainConfig) + _env_problems(cfg.env)
+    problems += _built_problems(
+        {
+            "goal": lambda: GoalDriverSettings(**OmegaConf.to_container(cfg.goal)),
+            "model": lambda: GoalQNetSettings(**OmegaConf.to_container(cfg.model)),
+        }
+    )
+    if cfg.env.source == "houseexpo":
+        ids = ("env.id_file", "env.eval_id_file")
+        problems += _houseexpo_problems(cfg, ids) + _test_split_problems(cfg, ids)
+    if cfg.buffer.capacity < cfg.buffer.batch_size:
+        problems.append(
+            f"buffer.capacity={cfg.buffer.capacity} must be >= buffer.batch_size="
+            f"{cfg.buffer.batch_size}"
+        )
+    if cfg.total_decisions < cfg.decisions_per_batch:
+        problems.append(
+            f"total_decisions={cfg.total_decisions} is less than one batch "
+            f"(decisions_per_batch={cfg.decisions_per_batch})"
+        )
+    return problems
+
+
 def eval_config_problems(cfg: DictConfig) -> list[str]:
     """Every impossible value of a ``configs/eval.yaml`` config, one message each."""
     problems = range_problems(cfg, EvalConfig)
@@ -672,19 +697,29 @@ def validate_train_config(cfg: DictConfig) -> None:
     _raise_problems(train_config_problems(cfg))
 
 
+def validate_goal_train_config(cfg: DictConfig) -> None:
+    """Raise :class:`ConfigError` listing every problem of a goal-level train config, if any."""
+    _raise_problems(goal_train_config_problems(cfg))
+
+
 def validate_eval_config(cfg: DictConfig) -> None:
     """Raise :class:`ConfigError` listing every problem of an eval config, if any."""
     _raise_problems(eval_config_problems(cfg))
 
 
 class CheckConfig(Callback):
-    """Hydra callback (``hydra.callbacks`` of ``configs/train.yaml`` and ``eval.yaml``): checks
+    """Hydra callback (``hydra.callbacks`` of ``configs/train.yaml``, ``train_goal.yaml`` and
+    ``eval.yaml``; ``schema`` ``"train"``, ``"goal_train"`` or ``"eval"``): checks
     the composed config of a run before Hydra creates its directory, so a refused command
     writes nothing: it prints the problems and exits with status 2 (in a sweep, each job's
     config too, before the job runs)."""
 
     def __init__(self, schema: str) -> None:
-        self.validate = {"train": validate_train_config, "eval": validate_eval_config}[schema]
+        self.validate = {
+            "train": validate_train_config,
+            "goal_train": validate_goal_train_config,
+            "eval": validate_eval_config,
+        }[schema]
 
     def on_run_start(self, config: DictConfig, **kwargs: Any) -> None:
         try:

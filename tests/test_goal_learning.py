@@ -18,6 +18,7 @@ from explore.agents.goal_policy import (
 from explore.agents.goal_qnet import GoalQNetSettings, GoalQNetwork
 from explore.baselines.goal_driver import GoalDriverSettings
 from explore.baselines.goal_rows import FEATURES
+from explore.config import goal_train_config_problems
 from explore.contract import GOAL_FEATURES_KEY, GOAL_MASK_KEY
 from explore.envs import GoalEnvSettings, GoalExplorerEnv, GridExplorerEnv
 from explore.evaluation.lineup import lineup_problems
@@ -98,7 +99,7 @@ def test_the_td_target_discounts_the_next_value_by_gamma_to_the_decisions_steps(
         cfg = compose(config_name="train_goal", overrides=["num_envs=2", "env.num_maps=2"])
     maps = procedural_mapset(2, seed=0)
     env = GoalExplorerEnv(GridExplorerEnv(maps, 2, PARAMS, seed=0), GoalEnvSettings())
-    loss = make_goal_learner(cfg, env)[3]
+    loss = make_goal_learner(cfg, env).loss
     bias = 2.0  # the target network's value of every goal: its last bias only
     for key, value in loss.target_value_network_params.flatten_keys(".").items():
         if not key.endswith("scale"):
@@ -151,3 +152,16 @@ def test_a_short_training_run_writes_its_policies_and_its_log(tmp_path):
     rows = (tmp_path / "train_log.csv").read_text().splitlines()
     assert len(rows) == 1 + 96 // 16 and rows[0].startswith("decisions,updates,")
     assert rows[1].split(",")[-1] == "" and rows[-1].split(",")[-1] != ""  # q_taken once learning
+
+
+def test_an_impossible_goal_training_setting_is_refused_by_its_name():
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    overrides = ["lr=-1.0", "goal.max_candidates=0", "buffer.capacity=8", "total_decisions=4"]
+    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
+        cfg = compose(config_name="train_goal", overrides=overrides)
+    problems = "\n".join(goal_train_config_problems(cfg))
+    for name in ("lr=-1.0", "max_candidates", "buffer.capacity=8", "total_decisions=4"):
+        assert name in problems
+    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
+        cfg = compose(config_name="train_goal")
+    assert goal_train_config_problems(cfg) == []

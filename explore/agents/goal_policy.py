@@ -13,6 +13,7 @@ the same env steps, as in :class:`~explore.envs.goal_env.GoalExplorerEnv`.
 :func:`load_goal_policy` write and read a trained one (``kind: goal_dqn``).
 """
 
+import pickle
 from pathlib import Path
 
 import torch
@@ -147,7 +148,7 @@ def is_goal_policy(path: str | Path) -> bool:
     """Whether ``path`` is a file written by :func:`save_goal_policy`."""
     try:
         saved = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception:  # not a torch file, or another kind of checkpoint
+    except (RuntimeError, EOFError, pickle.UnpicklingError):  # not a file torch can read safely
         return False
     return isinstance(saved, dict) and saved.get("kind") == GOAL_POLICY_KIND
 

@@ -18,6 +18,7 @@ import csv
 import logging
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import hydra
 import torch
@@ -88,8 +89,21 @@ def make_goal_env(cfg: DictConfig) -> GoalExplorerEnv:
     return GoalExplorerEnv(base, settings)
 
 
-def make_goal_learner(cfg: DictConfig, env: GoalExplorerEnv):
-    """``(network, explorer, loss, target updater, buffer, optimizer)`` of the run."""
+class GoalLearner(NamedTuple):
+    """What :func:`make_goal_learner` builds for a run."""
+
+    net: GoalQNetwork
+    explorer: TensorDictSequential
+    """the greedy actor followed by ``greedy``"""
+    greedy: EGreedyModule
+    loss: DQNLoss
+    updater: HardUpdate
+    buffer: TensorDictPrioritizedReplayBuffer
+    optimizer: torch.optim.Optimizer
+
+
+def make_goal_learner(cfg: DictConfig, env: GoalExplorerEnv) -> GoalLearner:
+    """The network, explorer, loss, target updater, buffer and optimizer of the run."""
     net = GoalQNetwork(len(FEATURES), GoalQNetSettings(**OmegaConf.to_container(cfg.model)))
     actor = goal_actor(net, cfg.goal.max_candidates)
     greedy = EGreedyModule(
@@ -112,7 +126,7 @@ def make_goal_learner(cfg: DictConfig, env: GoalExplorerEnv):
         batch_size=cfg.buffer.batch_size,
     )
     optimizer = torch.optim.Adam(loss.value_network_params.values(True, True), lr=cfg.lr)
-    return net, explorer, greedy, loss, updater, buffer, optimizer
+    return GoalLearner(net, explorer, greedy, loss, updater, buffer, optimizer)
 
 
 def train_goal(cfg: DictConfig, run_dir: Path) -> dict:
