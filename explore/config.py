@@ -470,11 +470,13 @@ class GoalTrainConfig:
     decisions_per_batch: int = ranged(64, 1)
     init_random_decisions: int = ranged(2_000, 0)
     updates_per_batch: int = ranged(4, 1)
-    gamma: float = ranged(0.99, 0.0, 1.0)
+    gamma: float = ranged(0.95, 0.0, 1.0)
     """per env step: a decision of k steps is discounted gamma^k"""
+    n_step: int = ranged(1, 1)
+    """decisions chained into one transition (n-step returns over the semi-MDP)"""
     lr: float = ranged(3e-4, 0.0, low_open=True)
     max_grad_norm: float = ranged(10.0, 0.0, low_open=True)
-    target_update_interval: int = ranged(200, 1)
+    target_update_interval: int = ranged(100, 1)
     """gradient steps between copies of the online network into the target"""
     eps_init: float = ranged(1.0, 0.0, 1.0)
     eps_end: float = ranged(0.05, 0.0, 1.0)

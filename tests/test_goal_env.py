@@ -13,13 +13,14 @@ from torchrl.envs.utils import check_env_specs, step_mdp
 from torchrl.modules import MaskedCategorical
 
 from explore.baselines.goal_driver import GoalDriver, GoalDriverSettings
+from explore.baselines.motion_planners import NearestFrontierPlanner
 from explore.contract import FREE, OCCUPIED, UNKNOWN
 from explore.envs import GoalEnvSettings, GoalExplorerEnv, GridExplorerEnv
 from explore.maps import MapSet, procedural_mapset
 from explore.sim.params import SimParams
 
 PARAMS = SimParams(coverage_threshold=None)
-PATH, GAIN, SIZE, SPREAD, FORWARD_M, LEFT_M = range(6)
+PATH, GAIN, SIZE, SPREAD, FORWARD_M, LEFT_M, NEAREST_POSE = range(7)
 
 
 @pytest.fixture(scope="module")
@@ -154,7 +155,10 @@ def test_the_mask_marks_exactly_the_listed_candidates(maps: MapSet) -> None:
         assert torch.equal(cells >= 0, mask)
         assert torch.all(td["goal_features"][~mask] == 0)
         path = td["goal_features"][..., PATH]
-        assert torch.all((path[:, 1:] >= path[:, :-1]) | ~mask[:, 1:])  # nearest first
+        # nearest first, after the cluster of the nearest viewing pose
+        assert torch.all((path[:, 2:] >= path[:, 1:-1]) | ~mask[:, 2:])
+        planned = td["goal_features"][..., NEAREST_POSE]
+        assert torch.all(planned[:, 1:] == 0) and torch.all(planned[:, 0] <= mask[:, 0].float())
         assert torch.equal(td_narrow["goal_mask"].sum(1), count.clamp(max=2))
         for b in range(4):
             belief = td["belief"][b].numpy()
@@ -216,6 +220,29 @@ def test_rows_decide_at_different_steps_and_move_as_the_base_env_would(maps: Map
             single = alone.step(TensorDict({"action": action.reshape(1)}, batch_size=[1]))
             assert torch.equal(single["next", "coverage"][0], out["coverage"][b])
             assert torch.equal(single["next", "pose"][0], out["pose"][b])
+
+
+def test_always_choosing_candidate_0_moves_as_nearest_frontier_does(maps: MapSet) -> None:
+    budget = 80
+    env = make_env(maps, budget_steps=budget)
+    calls = record_advances(env)
+    env.request_starts(torch.tensor(START_MAPS), torch.tensor(START_SEEDS))
+    td = env.reset()
+    while not td["done"].all():
+        assert torch.all(td["goal_features"][:, 0, NEAREST_POSE] == 1)
+        td = step_mdp(env.step(td.set("action", torch.zeros(len(START_MAPS), dtype=torch.int64))))
+    base = GridExplorerEnv(maps, batch_size=len(START_MAPS), params=PARAMS, seed=5)
+    planner = NearestFrontierPlanner(PARAMS)
+    base.request_starts(torch.tensor(START_MAPS), torch.tensor(START_SEEDS))
+    planned = base.reset()
+    actions = []
+    for _ in range(budget):
+        planned = planner(planned)
+        actions.append(planned["action"].clone())
+        planned = step_mdp(base.step(planned))
+    for b in range(len(START_MAPS)):
+        driven = [int(a[b]) for a, rows, _ in calls if b in rows.tolist()]
+        assert driven == [int(a[b]) for a in actions]
 
 
 @pytest.mark.parametrize("gamma", [0.9, 1.0])

@@ -11,9 +11,10 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-GOAL_FEATURE_SCALE = (10.0, 10.0, 5.0, 10.0, 10.0, 10.0)
-"""What each goal feature is divided by before the network (m, m^2, m, m, m, m: path, gain,
-size, spread, forward, left; :mod:`explore.envs.goal_env`), so that all are of order one."""
+GOAL_FEATURE_SCALE = (10.0, 10.0, 5.0, 10.0, 10.0, 10.0, 1.0)
+"""What each goal feature is divided by before the network (m, m^2, m, m, m, m, 1: path, gain,
+size, spread, forward, left, nearest pose; :mod:`explore.envs.goal_env`), so that all are of
+order one."""
 
 
 @dataclass
@@ -52,7 +53,7 @@ class GoalQNetwork(nn.Module):
     Examples:
         >>> import torch
         >>> from explore.agents.goal_qnet import GoalQNetwork
-        >>> net = GoalQNetwork(num_features=6)
+        >>> net = GoalQNetwork(num_features=7)
         >>> features, mask = torch.rand(2, 8, 6), torch.ones(2, 8, dtype=torch.bool)
         >>> net(features, mask).shape
         torch.Size([2, 8])

@@ -2,7 +2,8 @@
 
 :class:`GoalDriver` is the planning core of :mod:`explore.baselines.motion_planners` with its
 objective taken out: :meth:`GoalDriver.candidates` lists each row's candidate goals (the ``K``
-frontier clusters nearest to the robot along its path, with their features), the caller picks
+frontier clusters nearest to the robot along its path, with their features, the cluster that
+``nearest_frontier`` would go to first), the caller picks
 one per row (:meth:`GoalDriver.choose`), and :meth:`GoalDriver.act` gives the actions that drive
 there, step by step, until the goal ends (kernels: :mod:`explore.baselines.goal_rows`). It reads
 only the belief, the pose and the collision flag, never the true map.
@@ -26,6 +27,7 @@ from explore.baselines.motion_rows import (
     RowMemo,
     RowState,
     ScratchByThread,
+    row_memo,
     row_state,
 )
 from explore.baselines.settings_checks import check_within
@@ -44,25 +46,6 @@ class GoalDriverSettings(NearestFrontierSettings):
     def __post_init__(self) -> None:
         super().__post_init__()
         check_within(self, "max_candidates", 1, MAX_CANDIDATES)
-
-
-def _empty_memo(num: int) -> RowMemo:
-    """A :class:`RowMemo` that is never valid and holds nothing: the driver's searches start
-    afresh (the memo serves the nearest-frontier objective only)."""
-    none = np.zeros((num, 0), dtype=np.int64)
-    return RowMemo(
-        valid=np.zeros(num, dtype=bool),
-        sources=none,
-        count=np.zeros(num, dtype=np.int64),
-        cells=np.zeros((num, 0), dtype=np.int32),
-        dist=np.zeros((num, 0), dtype=np.int32),
-        meta=np.zeros((num, 0), dtype=np.int64),
-        casts=np.zeros(num, dtype=np.int64),
-        cast_cell=none,
-        cast_mask=none,
-        cast_u=np.zeros((num, 0, 0), dtype=np.int64),
-        cast_count=np.zeros((num, 0, 0), dtype=np.int64),
-    )
 
 
 class GoalDriver:
@@ -97,7 +80,7 @@ class GoalDriver:
         if height * width * self.tables.num_headings >= 1 << 23:
             raise ValueError(f"maps of {height}x{width} cells are too large for the goal driver")
         self._state = row_state(num, height, width)
-        self._memo = _empty_memo(num)
+        self._memo = row_memo(num, self.tables.num_headings)
         self._goals = goal_state(num, height, width, self.max_candidates)
         self._scratch = ScratchByThread(
             height, width, self.tables.num_headings, self.settings.max_expansions
@@ -121,6 +104,7 @@ class GoalDriver:
         rows = slice(None) if mask is None else mask.reshape(-1).cpu().numpy().astype(bool)
         self._state.reset[rows] = True
         self._goals.goal[rows] = -1
+        self._goals.target[rows] = -1
         self._goals.fresh[rows] = False
         self._goals.driving[rows] = False
 
@@ -139,10 +123,9 @@ class GoalDriver:
 
     @property
     def targets(self) -> torch.Tensor:
-        """``[B]`` int64 the unknown cell (flat over the canvas) that each row's plan is to
-        reveal, -1 where it has none."""
-        self._listed("targets")
-        return torch.from_numpy(self._state.target_u.copy())
+        """``[B]`` int64 the unknown cell (flat over the canvas) that each row's latest goal
+        was planned to reveal, -1 where it had no plan."""
+        return torch.from_numpy(self._listed("targets").target.copy())
 
     # ------------------------------------------------------------- decisions
     def _inputs(self, belief: torch.Tensor, pose: torch.Tensor):
@@ -181,9 +164,11 @@ class GoalDriver:
             ``features [B, K, F]`` float32 (:data:`~explore.baselines.goal_rows.FEATURES`,
             :func:`~explore.baselines.goal_rows.candidate_rows`; 0 outside ``rows`` and past
             the candidates listed) and ``mask [B, K]`` bool: True exactly where a candidate is
-            listed; the candidates are in order of path length.
+            listed; the candidates are in order of path length, except that the cluster of the
+            nearest viewing pose (``nearest_pose`` 1) comes first: always choosing 0 is
+            ``nearest_frontier``.
         """
-        belief_np, pos, _, angle = self._inputs(belief, pose)
+        belief_np, pos, heading, angle = self._inputs(belief, pose)
         num, height, width = belief_np.shape
         if free_prior is None:
             prior = np.zeros((num, 0, 0), dtype=np.float32)
@@ -206,6 +191,7 @@ class GoalDriver:
                 belief_np,
                 prior,
                 pos,
+                heading,
                 angle,
                 rows_np[part],
                 self._state,

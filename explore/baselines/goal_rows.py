@@ -26,6 +26,7 @@ from explore.baselines.motion_rows import (
     _commit,
     _expected_gain_m2,
     _mean_cluster_distance_m,
+    _replan,
     _search,
     _update_row,
     adopt_plan,
@@ -35,7 +36,7 @@ from explore.baselines.motion_rows import (
 from explore.baselines.motion_search import SearchTables
 from explore.contract import TURN_LEFT
 
-FEATURES = ("path_m", "gain_m2", "size_m", "spread_m", "forward_m", "left_m")
+FEATURES = ("path_m", "gain_m2", "size_m", "spread_m", "forward_m", "left_m", "nearest_pose")
 """The features of a candidate goal, in order (:func:`candidate_rows`)."""
 MAX_CANDIDATES = 127
 """Most candidates a row can list (their index is kept in an int8 map)."""
@@ -53,6 +54,10 @@ class GoalState(NamedTuple):
         goal: ``[B]`` int64 the chosen candidate (-1: none, the row turns in place).
         fresh: ``[B]`` bool a goal was chosen and has no plan yet.
         driving: ``[B]`` bool the row's goal has not ended.
+        target: ``[B]`` int64 the unknown cell (flat) the latest goal's plan is to reveal (-1:
+            none).
+        planned: ``[B]`` bool candidate 0 is the cluster of the nearest viewing pose, and the
+            row's plan (the planners' ``RowState``) goes there: choosing 0 follows it.
     """
 
     candidate: np.ndarray
@@ -61,6 +66,8 @@ class GoalState(NamedTuple):
     goal: np.ndarray
     fresh: np.ndarray
     driving: np.ndarray
+    target: np.ndarray
+    planned: np.ndarray
 
 
 def goal_state(num: int, height: int, width: int, max_candidates: int) -> GoalState:
@@ -72,6 +79,8 @@ def goal_state(num: int, height: int, width: int, max_candidates: int) -> GoalSt
         goal=np.full(num, -1, dtype=np.int64),
         fresh=np.zeros(num, dtype=bool),
         driving=np.zeros(num, dtype=bool),
+        target=np.full(num, -1, dtype=np.int64),
+        planned=np.zeros(num, dtype=bool),
     )
 
 
@@ -80,6 +89,7 @@ def _frontier_clusters(
     b: int,
     belief: np.ndarray,
     state: RowState,
+    memo: RowMemo,
     config: PlannerConfig,
     scratch: ThreadScratch,
     stamp: int,
@@ -91,6 +101,7 @@ def _frontier_clusters(
     cells, starts, stamp = row_clusters(b, state, config, scratch, stamp)
     if starts.shape[0] > 1 or not forgive(b, belief, state, config):
         return cells, starts, stamp
+    memo.valid[b] = False
     cells, starts, stamp = row_clusters(b, state, config, scratch, stamp)
     return cells, starts, stamp
 
@@ -132,6 +143,34 @@ def _nearest_clusters(near_d: np.ndarray, most: int) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True)
+def _planned_candidate(candidate: np.ndarray, target_u: int, width: int) -> int:
+    """The candidate whose cluster borders the unknown cell ``target_u`` (flat; the cell the
+    nearest viewing pose reveals): the lowest index among the cells within 2 of it in
+    ``candidate [H * W]`` int8; -1 when there is no target or no candidate there."""
+    if target_u < 0:
+        return -1
+    height = candidate.shape[0] // width
+    r0, c0 = target_u // width, target_u % width
+    best = -1
+    for r in range(max(r0 - 2, 0), min(r0 + 3, height)):
+        for c in range(max(c0 - 2, 0), min(c0 + 3, width)):
+            j = candidate[r * width + c]
+            if j >= 0 and (best < 0 or j < best):
+                best = j
+    return best
+
+
+@numba.njit(cache=True, nogil=True)
+def _mark_candidates(candidate: np.ndarray, cells, starts, order) -> None:
+    """Write candidate index ``j`` on the cells of cluster ``order[j]``, -1 elsewhere."""
+    candidate[:] = -1
+    for j in range(order.shape[0]):
+        k = order[j]
+        for i in range(starts[k], starts[k + 1]):
+            candidate[cells[i]] = j
+
+
+@numba.njit(cache=True, nogil=True)
 def _list_candidates(
     b: int,
     belief: np.ndarray,
@@ -139,6 +178,7 @@ def _list_candidates(
     pos: np.ndarray,
     angle: float,
     state: RowState,
+    memo: RowMemo,
     goals: GoalState,
     config: PlannerConfig,
     scratch: ThreadScratch,
@@ -146,25 +186,33 @@ def _list_candidates(
     features: np.ndarray,
     mask: np.ndarray,
 ) -> int:
-    """Row ``b``'s candidates (:func:`candidate_rows`), its layers already up to date."""
+    """Row ``b``'s candidates (:func:`candidate_rows`), its layers up to date and its plan the
+    nearest viewing pose's."""
     width = belief.shape[1]
     cell_m = config.cell_m
-    cells, starts, stamp = _frontier_clusters(b, belief, state, config, scratch, stamp)
+    cells, starts, stamp = _frontier_clusters(b, belief, state, memo, config, scratch, stamp)
     row, col = pos[0] - config.margin, pos[1] - config.margin
     robot = np.array([int(math.floor(row)) * width + int(math.floor(col))], dtype=np.int64)
     robot_dist = geodesic(belief, state.fits[b], robot, True, -1, 0)
     near, near_d = _nearest_cells(cells, starts, robot_dist)
     order = _nearest_clusters(near_d, goals.cell.shape[1])
     candidate = goals.candidate[b].reshape(-1)
-    candidate[:] = -1
+    _mark_candidates(candidate, cells, starts, order)
+    planned = -1
+    if state.plan_len[b] > 0:
+        planned = _planned_candidate(candidate, state.target_u[b], width)
+    if planned > 0:  # the nearest viewing pose's cluster goes first
+        first = order[planned]
+        order[1 : planned + 1] = order[:planned].copy()
+        order[0] = first
+        _mark_candidates(candidate, cells, starts, order)
+    goals.planned[b] = planned >= 0
     goals.cell[b] = -1
     features[b] = 0.0
     mask[b] = False
     forward_r, forward_c = -math.sin(angle), math.cos(angle)
     for j in range(order.shape[0]):
         k = order[j]
-        for i in range(starts[k], starts[k + 1]):
-            candidate[cells[i]] = j
         goals.cell[b, j] = near[k]
         d_row = near[k] // width + 0.5 - row
         d_col = near[k] % width + 0.5 - col
@@ -176,6 +224,7 @@ def _list_candidates(
         )
         features[b, j, 4] = (d_row * forward_r + d_col * forward_c) * cell_m
         features[b, j, 5] = (-d_row * forward_c + d_col * forward_r) * cell_m
+        features[b, j, 6] = 1.0 if j == 0 and planned >= 0 else 0.0
         mask[b, j] = True
     goals.count[b] = order.shape[0]
     return stamp
@@ -186,6 +235,7 @@ def candidate_rows(
     belief: np.ndarray,
     free_prior: np.ndarray,
     pos: np.ndarray,
+    heading: np.ndarray,
     angle: np.ndarray,
     rows: np.ndarray,
     state: RowState,
@@ -199,10 +249,12 @@ def candidate_rows(
     mask: np.ndarray,
 ) -> int:
     """The candidate goals of each row of ``rows``: its frontier clusters that the robot can
-    reach, the ``K`` nearest along its path, in that order. Brings the rows' layers up to date,
-    writes ``goals`` (their clusters, cells and counts), ``features [B, K, F]`` float32
-    (:data:`FEATURES`) and ``mask [B, K]`` bool (True where a candidate is listed) of
-    ``rows``; returns the next search stamp.
+    reach, the ``K`` nearest along its path, in that order, except that the cluster of the
+    nearest viewing pose (the one ``nearest_frontier`` goes to: its search, with its memo, is
+    made first and kept as the row's plan) comes first. Brings the rows' layers up to date,
+    writes ``goals`` (their clusters, cells, counts and whether candidate 0 is planned),
+    ``features [B, K, F]`` float32 (:data:`FEATURES`) and ``mask [B, K]`` bool (True where a
+    candidate is listed) of ``rows``; returns the next search stamp.
 
     Features of a candidate (a cluster ``x``, its cell ``c`` nearest to the robot along the
     path): ``path_m`` the robot's path length ``L(x)`` to ``c``, m; ``gain_m2`` the expected
@@ -210,18 +262,36 @@ def candidate_rows(
     ``free_prior`` probability of free, or 1 when ``free_prior`` is ``[B, 0, 0]``), m^2;
     ``size_m`` the cluster's cells x cell size, m; ``spread_m`` its mean geodesic distance to
     the other clusters, m; ``forward_m``, ``left_m`` the offset from the robot to ``c`` in the
-    robot's frame (ahead, to its left), m.
+    robot's frame (ahead, to its left), m; ``nearest_pose`` 1 for the cluster of the nearest
+    viewing pose, else 0.
 
     Args:
-        belief: ``[B, H, W]`` uint8; pos: ``[B, 2]`` float32 padded positions; angle: ``[B]``
-            float64 headings, rad; rows: ``[R]`` int64 distinct rows.
+        belief: ``[B, H, W]`` uint8; pos: ``[B, 2]`` float32 padded positions; heading: ``[B]``
+            int64 heading indices and ``angle [B]`` float64 the same in rad; rows: ``[R]``
+            int64 distinct rows.
     """
     margin = config.margin
+    width = belief.shape[2]
     for b in rows:
         cr = np.int64(np.floor(pos[b, 0])) - margin
         cc = np.int64(np.floor(pos[b, 1])) - margin
         _update_row(b, belief[b], cr, cc, state, memo, tables.disc_half_width, config.window)
         state.reset[b] = False
+        robot = np.array([cr * width + cc], dtype=np.int64)
+        _, stamp = _replan(
+            b,
+            belief[b],
+            free_prior[b],
+            pos[b],
+            heading[b],
+            robot,
+            state,
+            memo,
+            tables,
+            config,
+            scratch,
+            stamp,
+        )
         stamp = _list_candidates(
             b,
             belief[b],
@@ -229,6 +299,7 @@ def candidate_rows(
             pos[b],
             angle[b],
             state,
+            memo,
             goals,
             config,
             scratch,
@@ -254,8 +325,13 @@ def _start_goal(
     stamp: int,
 ) -> tuple[int, int]:
     """A plan for row ``b`` to the nearest viewing pose of its chosen cluster (the planners'
-    search). Returns ``(the plan's first action, or -1 when there is no goal or no plan, the
-    next stamp)``; a cluster with no plan is blacklisted."""
+    search; for candidate 0 when it is planned, the plan already made). Returns ``(the plan's
+    first action, or -1 when there is no goal or no plan, the next stamp)``; a cluster with no
+    plan is blacklisted."""
+    if goals.goal[b] == 0 and goals.planned[b]:
+        goals.target[b] = state.target_u[b]
+        return state.plan[b, 0], stamp
+    goals.target[b] = -1
     state.plan_len[b] = 0
     state.plan_pos[b] = 0
     state.target_u[b] = -1
@@ -272,7 +348,9 @@ def _start_goal(
         b, belief, pos, heading, sources, False, state, memo, tables, config, scratch, stamp
     )
     if not adopt_plan(b, sources, actions, positions, headings, u, state):
+        memo.valid[b] = False
         return -1, stamp
+    goals.target[b] = u
     return actions[0], stamp
 
 

@@ -6,7 +6,8 @@ One decision of :class:`~explore.envs.goal_env.GoalExplorerEnv` picks one of the
 frontier clusters and the motion core drives there; the reward is the area found until the next
 decision, discounted per env step. The learner is TorchRL's: ``DQNLoss`` (double-Q, a delayed
 target copied every ``target_update_interval`` updates), its TD(0) target discounted by
-``gamma ** decision_steps`` (the loss's ``steps_to_next_obs``, a semi-MDP), a proportional
+``gamma ** decision_steps`` (the loss's ``steps_to_next_obs``, a semi-MDP; with ``n_step`` > 1,
+over ``n`` chained decisions: :mod:`explore.training.semi_mdp`), a proportional
 prioritized buffer and a ``Collector`` with epsilon-greedy over the action mask. The network is
 :class:`~explore.agents.goal_qnet.GoalQNetwork`. Policy files
 (:func:`~explore.agents.goal_policy.save_goal_policy`, which ``eval.py`` evaluates as any
@@ -45,6 +46,7 @@ from explore.contract import (
 from explore.envs import GoalEnvSettings, GoalExplorerEnv, GridExplorerEnv
 from explore.pipeline import make_maps, sim_params
 from explore.threads import use_threads
+from explore.training.semi_mdp import SemiMarkovNStep
 
 logger = logging.getLogger(__name__)
 
@@ -148,6 +150,7 @@ def train_goal(cfg: DictConfig, run_dir: Path) -> dict:
     config = OmegaConf.to_container(cfg, resolve=True)
     decisions, updates, next_save, start = 0, 0, cfg.checkpoint_every, time.perf_counter()
     figures: dict = {}
+    chain = SemiMarkovNStep(cfg.n_step, cfg.gamma)
     with (
         open(run_dir / "train_log.csv", "w", newline="") as log,
         tqdm(total=cfg.total_decisions, desc="goal decisions", unit="decision") as bar,
@@ -156,7 +159,9 @@ def train_goal(cfg: DictConfig, run_dir: Path) -> dict:
         writer.writeheader()
         for data in collector:
             flat = data.reshape(-1)
-            buffer.extend(flat.select(*STORED_KEYS))
+            transitions = chain(data.select(*STORED_KEYS))
+            if transitions is not None:
+                buffer.extend(transitions)
             decisions += flat.numel()
             greedy.step(flat.numel())
             steps = flat.get(("next", DECISION_STEPS_KEY)).float()
