@@ -474,6 +474,15 @@ class GoalTrainConfig:
     """per env step: a decision of k steps is discounted gamma^k"""
     n_step: int = ranged(1, 1)
     """decisions chained into one transition (n-step returns over the semi-MDP)"""
+    demo_weight: float = ranged(0.0, 0.0)
+    """weight of DQfD's margin loss on the true-map oracle's choice, labelled on every
+    decision collected (explore.training.goal_oracle); 0: no oracle"""
+    demo_margin: float = ranged(0.8, 0.0)
+    """the margin the oracle's choice must win by"""
+    demo_decisions: int = ranged(0, 0)
+    """the first decisions are the oracle's own (its demonstrations; needs demo_weight > 0)"""
+    oracle_min_gain_m2: float = ranged(1.0, 0.0)
+    """the true new area the oracle's choice must promise, m^2"""
     lr: float = ranged(3e-4, 0.0, low_open=True)
     max_grad_norm: float = ranged(10.0, 0.0, low_open=True)
     target_update_interval: int = ranged(100, 1)
@@ -660,6 +669,10 @@ def goal_train_config_problems(cfg: DictConfig) -> list[str]:
         problems.append(
             f"total_decisions={cfg.total_decisions} is less than one batch "
             f"(decisions_per_batch={cfg.decisions_per_batch})"
+        )
+    if cfg.demo_decisions > 0 and cfg.demo_weight == 0:
+        problems.append(
+            f"demo_decisions={cfg.demo_decisions} needs demo_weight > 0 (the oracle's labels)"
         )
     return problems
 

@@ -47,6 +47,8 @@ Keys of the goal-level env (:class:`explore.envs.GoalExplorerEnv`), where an act
 
 * ``goal_features``: ``[*B, K, F]`` float32, each candidate's features
   (:data:`explore.baselines.goal_rows.FEATURES`), 0 where none is listed;
+* ``goal_cells``: ``[*B, K]`` int64, each candidate's cluster cell nearest to the robot along
+  its path (flat over the ``H x W`` canvas), -1 where none is listed;
 * ``goal_mask``: ``[*B, K]`` bool, True exactly where a candidate is listed (its
   ``action_mask`` also lets a row with none pick 0: turn in place);
 * ``decision_steps``: ``[*B, 1]`` int64, the env steps the last decision took;
@@ -86,6 +88,7 @@ EPISODE_REWARD_KEY: Final = "episode_reward"
 # keys of the goal-level env (explore.envs.GoalExplorerEnv)
 GOAL_FEATURES_KEY: Final = "goal_features"
 GOAL_MASK_KEY: Final = "goal_mask"
+GOAL_CELLS_KEY: Final = "goal_cells"
 DECISION_STEPS_KEY: Final = "decision_steps"
 EPISODE_STEPS_KEY: Final = "episode_steps"
 

@@ -1,6 +1,7 @@
 """The goal-level learner: its policy of env steps makes the goal env's decisions, a saved
 policy loads back and is evaluated as any policy, and the TD target discounts gamma^k."""
 
+import csv
 from pathlib import Path
 
 import pytest
@@ -149,18 +150,46 @@ def test_a_short_training_run_writes_its_policies_and_its_log(tmp_path):
     names = sorted(p.name for p in (tmp_path / "checkpoints").iterdir())
     assert names == ["decisions_48.pt", "decisions_96.pt", "last.pt"]
     assert all(is_goal_policy(tmp_path / "checkpoints" / n) for n in names)
-    rows = (tmp_path / "train_log.csv").read_text().splitlines()
-    assert len(rows) == 1 + 96 // 16 and rows[0].startswith("decisions,updates,")
-    assert rows[1].split(",")[-1] == "" and rows[-1].split(",")[-1] != ""  # q_taken once learning
+    with open(tmp_path / "train_log.csv", newline="") as log:
+        rows = list(csv.DictReader(log))
+    assert len(rows) == 96 // 16
+    assert rows[0]["q_taken"] == "" and rows[-1]["q_taken"] != ""  # once learning
+    assert rows[-1]["demo_margin_loss"] == ""  # no oracle
+
+
+def test_learning_from_the_oracle_with_n_step_returns_logs_its_margin_loss(tmp_path):
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    overrides = [
+        "num_envs=4",
+        "env.num_maps=4",
+        "total_decisions=64",
+        "decisions_per_batch=16",
+        "init_random_decisions=16",
+        "buffer.batch_size=8",
+        "demo_weight=1.0",
+        "demo_decisions=32",
+        "n_step=3",
+    ]
+    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
+        cfg = compose(config_name="train_goal", overrides=overrides)
+    assert goal_train_config_problems(cfg) == []
+    figures = train_goal(cfg, tmp_path)
+    assert figures["decisions"] == 64 and figures["demo_margin_loss"] >= 0
 
 
 def test_an_impossible_goal_training_setting_is_refused_by_its_name():
     configs = Path(__file__).resolve().parents[1] / "configs"
-    overrides = ["lr=-1.0", "goal.max_candidates=0", "buffer.capacity=8", "total_decisions=4"]
+    overrides = [
+        "lr=-1.0",
+        "goal.max_candidates=0",
+        "buffer.capacity=8",
+        "total_decisions=4",
+        "demo_decisions=10",
+    ]
     with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
         cfg = compose(config_name="train_goal", overrides=overrides)
     problems = "\n".join(goal_train_config_problems(cfg))
-    for name in ("lr=-1.0", "max_candidates", "buffer.capacity=8", "total_decisions=4"):
+    for name in ("lr=-1.0", "max_candidates", "buffer.capacity=8", "total_decisions=4", "demo_"):
         assert name in problems
     with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
         cfg = compose(config_name="train_goal")

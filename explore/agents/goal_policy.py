@@ -29,6 +29,7 @@ from explore.contract import (
     ACTION_MASK_KEY,
     BELIEF_KEY,
     COLLIDED_KEY,
+    GOAL_CELLS_KEY,
     GOAL_FEATURES_KEY,
     GOAL_MASK_KEY,
     IS_INIT_KEY,
@@ -95,19 +96,22 @@ class GoalPolicy(TensorDictModuleBase):
             self.decisions = 0
 
     def _choose(self, belief: torch.Tensor, pose: torch.Tensor, rows: torch.Tensor) -> None:
-        """List the candidates of ``rows`` ``[B]`` bool, let the chooser pick, give the goals."""
+        """List the candidates of ``rows`` ``[B]`` bool, let the chooser pick, give the goals.
+        The chooser sees the whole batch (``belief``, ``goal_cells`` and the candidates; none
+        listed outside ``rows``); only the choices of ``rows`` are taken."""
         index = rows.nonzero().reshape(-1)
         features, goal_mask = self.driver.candidates(belief, pose, index)
         inputs = TensorDict(
             {
-                GOAL_FEATURES_KEY: features[index],
-                GOAL_MASK_KEY: goal_mask[index],
-                ACTION_MASK_KEY: action_mask_of(goal_mask[index]),
+                BELIEF_KEY: belief,
+                GOAL_FEATURES_KEY: features,
+                GOAL_MASK_KEY: goal_mask,
+                GOAL_CELLS_KEY: torch.where(goal_mask, self.driver.goal_cells, -1),
+                ACTION_MASK_KEY: action_mask_of(goal_mask),
             },
-            batch_size=[index.numel()],
+            batch_size=[rows.shape[0]],
         )
-        choice = torch.zeros(rows.shape[0], dtype=torch.int64)
-        choice[index] = self.chooser(inputs).get("action").reshape(-1).to(torch.int64)
+        choice = self.chooser(inputs).get("action").reshape(-1).to(torch.int64).cpu()
         self.driver.choose(choice, index)
         self.decisions += index.numel()
 

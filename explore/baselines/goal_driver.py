@@ -20,6 +20,7 @@ from explore.baselines.goal_rows import (
     GoalState,
     candidate_rows,
     drive_rows,
+    gains_at,
     goal_state,
 )
 from explore.baselines.motion_planners import NearestFrontierPlanner, NearestFrontierSettings
@@ -126,6 +127,29 @@ class GoalDriver:
         """``[B]`` int64 the unknown cell (flat over the canvas) that each row's latest goal
         was planned to reveal, -1 where it had no plan."""
         return torch.from_numpy(self._listed("targets").target.copy())
+
+    def gains_at(
+        self, belief: torch.Tensor, free_prior: torch.Tensor, cells: torch.Tensor
+    ) -> torch.Tensor:
+        """``[B, K]`` float32 the expected new area (m^2) within laser range of each cell of
+        ``cells [B, K]`` int64 (flat, -1: none, 0 there), each unknown cell of ``belief
+        [B, H, W]`` counted by ``free_prior [B, H, W]``'s probability of free, as the
+        ``gain_m2`` feature counts it (:func:`~explore.baselines.goal_rows.gains_at`)."""
+        if free_prior.shape != belief.shape:
+            raise ValueError(
+                f"free_prior must have the belief's shape {list(belief.shape)}, "
+                f"got {list(free_prior.shape)}"
+            )
+        gains = np.zeros(tuple(cells.shape), dtype=np.float32)
+        gains_at(
+            np.ascontiguousarray(belief.cpu().numpy()),
+            np.ascontiguousarray(free_prior.to("cpu", torch.float32).numpy()),
+            np.ascontiguousarray(cells.to("cpu", torch.int64).numpy()),
+            self._config.range_cells,
+            self._config.cell_m,
+            gains,
+        )
+        return torch.from_numpy(gains)
 
     # ------------------------------------------------------------- decisions
     def _inputs(self, belief: torch.Tensor, pose: torch.Tensor):

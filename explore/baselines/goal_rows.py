@@ -418,3 +418,24 @@ def drive_rows(
                 goals.driving[b] = False
         action[b] = act
     return stamp
+
+
+@numba.njit(cache=True, nogil=True)
+def gains_at(
+    belief: np.ndarray,
+    free_prior: np.ndarray,
+    cells: np.ndarray,
+    range_cells: float,
+    cell_m: float,
+    gains: np.ndarray,
+) -> None:
+    """The expected new area within ``range_cells`` of each cell of ``cells [B, K]`` int64
+    (flat; -1 for none): ``gains [B, K]`` float32, m^2, each unknown cell of ``belief
+    [B, H, W]`` counted by its ``free_prior [B, H, W]`` float32 probability of free (as the
+    ``gain_m2`` feature counts it); 0 where there is no cell."""
+    for b in range(cells.shape[0]):
+        for j in range(cells.shape[1]):
+            cell = cells[b, j]
+            gains[b, j] = 0.0
+            if cell >= 0:
+                gains[b, j] = _expected_gain_m2(belief[b], free_prior[b], cell, range_cells, cell_m)

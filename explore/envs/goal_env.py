@@ -32,6 +32,7 @@ from explore.contract import (
     COVERAGE_KEY,
     DECISION_STEPS_KEY,
     EPISODE_STEPS_KEY,
+    GOAL_CELLS_KEY,
     FREE_PRIOR_KEY,
     GOAL_FEATURES_KEY,
     GOAL_MASK_KEY,
@@ -75,7 +76,8 @@ class GoalExplorerEnv(EnvBase):
             counts 1.
 
     Observations: ``goal_features [B, K, F]`` float32, ``goal_mask [B, K]`` bool (True exactly
-    where a candidate is listed), ``action_mask [B, K]`` bool (``goal_mask``, and candidate 0
+    where a candidate is listed), ``goal_cells [B, K]`` int64 (each candidate's cell nearest to
+    the robot, flat; -1 past those listed), ``action_mask [B, K]`` bool (``goal_mask``, and candidate 0
     for a row with none: it turns in place for one env step), ``decision_steps [B, 1]`` and
     ``episode_steps [B, 1]`` int64, and the base env's ``belief``, ``pose``, ``coverage``,
     ``collided``, ``map_index`` (see :mod:`explore.contract`). Action: ``[B]`` int64 in
@@ -102,6 +104,7 @@ class GoalExplorerEnv(EnvBase):
         num, k = base.batch_size[0], settings.max_candidates
         self._features = torch.zeros(num, k, GoalDriver.num_features)
         self._goal_mask = torch.zeros(num, k, dtype=torch.bool)
+        self._goal_cells = torch.full((num, k), -1, dtype=torch.int64)
         self._episode_steps = torch.zeros(num, dtype=torch.int64)
         self._latest: TensorDictBase | None = None  # the base env's latest outputs
         self._make_specs(num, k)
@@ -115,6 +118,7 @@ class GoalExplorerEnv(EnvBase):
             {
                 GOAL_FEATURES_KEY: Unbounded(features, dtype=torch.float32),
                 GOAL_MASK_KEY: Binary(k, (num, k), dtype=torch.bool),
+                GOAL_CELLS_KEY: Unbounded((num, k), dtype=torch.int64),
                 ACTION_MASK_KEY: Binary(k, (num, k), dtype=torch.bool),
                 DECISION_STEPS_KEY: steps,
                 EPISODE_STEPS_KEY: steps.clone(),
@@ -190,6 +194,7 @@ class GoalExplorerEnv(EnvBase):
             latest[BELIEF_KEY], latest[POSE_KEY], index, free_prior=prior
         )
         self._features[rows], self._goal_mask[rows] = features[rows], mask[rows]
+        self._goal_cells[rows] = self.driver.goal_cells[rows]
 
     def _outputs(self, reward: torch.Tensor | None, decision_steps: torch.Tensor) -> TensorDictBase:
         """The env's tensordict: the latest base outputs, candidates, counters and (after a
@@ -204,6 +209,7 @@ class GoalExplorerEnv(EnvBase):
         out = {
             GOAL_FEATURES_KEY: self._features.clone(),
             GOAL_MASK_KEY: self._goal_mask.clone(),
+            GOAL_CELLS_KEY: self._goal_cells.clone(),
             ACTION_MASK_KEY: action_mask,
             DECISION_STEPS_KEY: decision_steps[:, None],
             EPISODE_STEPS_KEY: self._episode_steps[:, None].clone(),

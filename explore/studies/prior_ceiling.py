@@ -15,6 +15,10 @@ laser range of a frontier cluster, :mod:`explore.baselines.motion_planners`), wr
 * ``oracle``: each unknown cell counts 1 if the true map has it free, else 0
   (:class:`TrueMapPrior`, which reads the env's true map: no robot can).
 
+The rule ``goal_oracle[:min_gain_m2=...]`` (with ``--priors oracle``) is the goal-level oracle
+that goal training learns from (:class:`~explore.training.goal_oracle.TrueGainOracle`): the goal
+driver's candidates, the first that promises ``min_gain_m2`` of true new area.
+
 Every run is on the same maps and starts as ``eval.py`` (the ``configs/eval.yaml`` overrides
 given), next to ``--reference`` (``nearest_frontier``), with the paired AUC difference per
 house-size tercile; a second table gives what each prior adds to its rule (paired against the
@@ -30,6 +34,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from explore.agents.goal_policy import GoalPolicy
 from explore.baselines import make_baseline
 from explore.contract import FREE, FREE_PRIOR_KEY
 from explore.envs.grid_explorer import GridExplorerEnv
@@ -41,6 +46,7 @@ from explore.prediction.free_prior import WithFreePrior, with_predicted_prior
 from explore.prediction.model import load_predictor
 from explore.prediction.transform import SHIPPED_WEIGHTS
 from explore.threads import use_threads
+from explore.training.goal_oracle import TrueGainOracle
 
 PRIORS = ("belief", "predicted", "oracle")
 
@@ -73,12 +79,21 @@ def parse_rule(text: str) -> tuple[str, dict]:
     return name, values
 
 
+GOAL_ORACLE = "goal_oracle"
+"""The rule name of :class:`~explore.training.goal_oracle.TrueGainOracle` choosing the goal
+env's candidates (its only setting ``min_gain_m2``; run it with ``--priors oracle``)."""
+
+
 def rule_factory(name: str, values: dict, prior: str, maps, params, seed: int):
     """``make(num_envs) -> (policy, env)`` of the rule ``name`` with ``values`` and ``prior``."""
     predictor = load_predictor(SHIPPED_WEIGHTS) if prior == "predicted" else None
 
     def make(num_envs: int):
         env = GridExplorerEnv(maps, batch_size=num_envs, params=params, seed=seed)
+        if name == GOAL_ORACLE:  # the goal-level oracle (it reads the true map itself)
+            policy = GoalPolicy(None, params)
+            policy.chooser = TrueGainOracle(env.world, policy.driver, out_key="action", **values)
+            return policy, env
         if prior == "belief":
             return make_baseline(name, params, **values), env
         planner = make_baseline(name, params, **{**values, "reads_free_prior": True})

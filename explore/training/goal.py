@@ -46,6 +46,7 @@ from explore.contract import (
 from explore.envs import GoalEnvSettings, GoalExplorerEnv, GridExplorerEnv
 from explore.pipeline import make_maps, sim_params
 from explore.threads import use_threads
+from explore.training.goal_oracle import ORACLE_GOAL_KEY, FollowOracle, TrueGainOracle
 from explore.training.semi_mdp import SemiMarkovNStep
 
 logger = logging.getLogger(__name__)
@@ -76,6 +77,7 @@ LOG_FIELDS = (
     "td_error",
     "grad_norm",
     "q_taken",
+    "demo_margin_loss",
 )
 """The columns of ``train_log.csv`` (the learner's are empty before learning starts)."""
 
@@ -96,8 +98,11 @@ class GoalLearner(NamedTuple):
 
     net: GoalQNetwork
     explorer: TensorDictSequential
-    """the greedy actor followed by ``greedy``"""
+    """the greedy actor followed by ``greedy`` (with the oracle: its labeller first, and
+    ``follow`` last)"""
     greedy: EGreedyModule
+    follow: FollowOracle | None
+    """the oracle's demonstrations (None: no oracle)"""
     loss: DQNLoss
     updater: HardUpdate
     buffer: TensorDictPrioritizedReplayBuffer
@@ -115,7 +120,13 @@ def make_goal_learner(cfg: DictConfig, env: GoalExplorerEnv) -> GoalLearner:
         annealing_num_steps=cfg.eps_decisions,
         action_mask_key=ACTION_MASK_KEY,
     )
-    explorer = TensorDictSequential(actor, greedy)
+    follow = None
+    if cfg.demo_weight > 0:
+        label = TrueGainOracle(env.base.world, env.driver, cfg.oracle_min_gain_m2)
+        follow = FollowOracle(cfg.demo_decisions)
+        explorer = TensorDictSequential(label, actor, greedy, follow)
+    else:
+        explorer = TensorDictSequential(actor, greedy)
     loss = DQNLoss(actor, loss_function="smooth_l1", delay_value=True, double_dqn=True)
     loss.make_value_estimator(gamma=cfg.gamma)
     loss.value_estimator.set_keys(steps_to_next_obs=("next", DECISION_STEPS_KEY))
@@ -128,7 +139,7 @@ def make_goal_learner(cfg: DictConfig, env: GoalExplorerEnv) -> GoalLearner:
         batch_size=cfg.buffer.batch_size,
     )
     optimizer = torch.optim.Adam(loss.value_network_params.values(True, True), lr=cfg.lr)
-    return GoalLearner(net, explorer, greedy, loss, updater, buffer, optimizer)
+    return GoalLearner(net, explorer, greedy, follow, loss, updater, buffer, optimizer)
 
 
 def train_goal(cfg: DictConfig, run_dir: Path) -> dict:
@@ -136,15 +147,18 @@ def train_goal(cfg: DictConfig, run_dir: Path) -> dict:
     use_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     env = make_goal_env(cfg)
-    net, explorer, greedy, loss, updater, buffer, optimizer = make_goal_learner(cfg, env)
+    net, explorer, greedy, follow, loss, updater, buffer, optimizer = make_goal_learner(cfg, env)
     collector = Collector(
         env,
         explorer,
         frames_per_batch=cfg.decisions_per_batch,
         total_frames=cfg.total_decisions,
-        init_random_frames=cfg.init_random_decisions,
+        # the oracle labels what the policy collects: no random decisions without a label
+        init_random_frames=cfg.init_random_decisions if follow is None else 0,
         auto_register_policy_transforms=False,
     )
+    stored = STORED_KEYS if follow is None else (*STORED_KEYS, ORACLE_GOAL_KEY)
+    demo = None if follow is None else (ORACLE_GOAL_KEY, cfg.demo_weight, cfg.demo_margin)
     checkpoints = run_dir / "checkpoints"
     checkpoints.mkdir(parents=True, exist_ok=True)
     config = OmegaConf.to_container(cfg, resolve=True)
@@ -159,11 +173,13 @@ def train_goal(cfg: DictConfig, run_dir: Path) -> dict:
         writer.writeheader()
         for data in collector:
             flat = data.reshape(-1)
-            transitions = chain(data.select(*STORED_KEYS))
+            transitions = chain(data.select(*stored))
             if transitions is not None:
                 buffer.extend(transitions)
             decisions += flat.numel()
             greedy.step(flat.numel())
+            if follow is not None:
+                follow.step(flat.numel())
             steps = flat.get(("next", DECISION_STEPS_KEY)).float()
             figures = {
                 "decisions": decisions,
@@ -179,6 +195,7 @@ def train_goal(cfg: DictConfig, run_dir: Path) -> dict:
                             loss,
                             optimizer,
                             cfg.max_grad_norm,
+                            demo,
                             observation_key=GOAL_FEATURES_KEY,
                         )
                     )
