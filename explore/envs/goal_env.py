@@ -32,8 +32,8 @@ from explore.contract import (
     COVERAGE_KEY,
     DECISION_STEPS_KEY,
     EPISODE_STEPS_KEY,
-    GOAL_CELLS_KEY,
     FREE_PRIOR_KEY,
+    GOAL_CELLS_KEY,
     GOAL_FEATURES_KEY,
     GOAL_MASK_KEY,
     IS_INIT_KEY,
@@ -77,8 +77,9 @@ class GoalExplorerEnv(EnvBase):
 
     Observations: ``goal_features [B, K, F]`` float32, ``goal_mask [B, K]`` bool (True exactly
     where a candidate is listed), ``goal_cells [B, K]`` int64 (each candidate's cell nearest to
-    the robot, flat; -1 past those listed), ``action_mask [B, K]`` bool (``goal_mask``, and candidate 0
-    for a row with none: it turns in place for one env step), ``decision_steps [B, 1]`` and
+    the robot, flat; -1 past those listed), ``action_mask [B, K]`` bool (``goal_mask``, and
+    candidate 0 for a row with none: it turns in place for one env step), ``decision_steps
+    [B, 1]`` and
     ``episode_steps [B, 1]`` int64, and the base env's ``belief``, ``pose``, ``coverage``,
     ``collided``, ``map_index`` (see :mod:`explore.contract`). Action: ``[B]`` int64 in
     ``[0, K)``; an index past the candidates listed turns in place. Reward ``[B, 1]``: the
