@@ -59,7 +59,9 @@ def test_the_policy_of_env_steps_makes_the_goal_envs_decisions():
     base = GridExplorerEnv(maps, batch_size=3, params=PARAMS, seed=0)
     curves = run_episodes(policy, base, torch.arange(3), 0, 200)
     assert torch.equal(curves.coverage[:, -1], goal_coverage)
-    assert policy.decisions == decisions
+    assert policy.decisions.sum() == decisions
+    assert policy.departures.sum() == 0  # always the nearest viewing pose's cluster
+    assert policy.decisions[0] > 0  # the first 25 steps decide
 
 
 def test_a_saved_goal_policy_loads_back_and_is_evaluated_as_any_policy(tmp_path):
@@ -131,19 +133,21 @@ def test_the_td_target_discounts_the_next_value_by_gamma_to_the_decisions_steps(
     assert torch.allclose(target.reshape(-1), expected.reshape(-1))
 
 
-def test_a_short_training_run_writes_its_policies_and_its_log(tmp_path):
+def short_run(*overrides: str):
+    """``configs/train_goal.yaml`` for a run of a few batches on 4 procedural rows."""
     configs = Path(__file__).resolve().parents[1] / "configs"
-    overrides = [
-        "num_envs=4",
-        "env.num_maps=4",
+    small = ["num_envs=4", "env.num_maps=4", "decisions_per_batch=16"]
+    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
+        return compose(config_name="train_goal", overrides=[*small, *overrides])
+
+
+def test_a_short_training_run_writes_its_policies_and_its_log(tmp_path):
+    cfg = short_run(
         "total_decisions=96",
-        "decisions_per_batch=16",
         "init_random_decisions=32",
         "checkpoint_every=48",
         "buffer.batch_size=16",
-    ]
-    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
-        cfg = compose(config_name="train_goal", overrides=overrides)
+    )
     figures = train_goal(cfg, tmp_path)
     # learning from the batch that brings the buffer to init_random_decisions on
     assert figures["decisions"] == 96 and figures["updates"] == 4 * (1 + (96 - 32) // 16)
@@ -158,20 +162,14 @@ def test_a_short_training_run_writes_its_policies_and_its_log(tmp_path):
 
 
 def test_learning_from_the_oracle_with_n_step_returns_logs_its_margin_loss(tmp_path):
-    configs = Path(__file__).resolve().parents[1] / "configs"
-    overrides = [
-        "num_envs=4",
-        "env.num_maps=4",
+    cfg = short_run(
         "total_decisions=64",
-        "decisions_per_batch=16",
         "init_random_decisions=16",
         "buffer.batch_size=8",
         "demo_weight=1.0",
         "demo_decisions=32",
         "n_step=3",
-    ]
-    with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
-        cfg = compose(config_name="train_goal", overrides=overrides)
+    )
     assert goal_train_config_problems(cfg) == []
     figures = train_goal(cfg, tmp_path)
     assert figures["decisions"] == 64 and figures["demo_margin_loss"] >= 0

@@ -6,8 +6,9 @@ from hydra import compose, initialize_config_dir
 from test_eval import CONFIGS, write_checkpoint
 
 from explore.agents.checkpoint import CheckpointError, read_checkpoint
+from explore.agents.goal_policy import is_goal_policy
 from explore.pipeline import eval_env_config, make_maps
-from explore.policies import SHIPPED, export_policy, load_q_actor, resolve_policy
+from explore.policies import SHIPPED, export_policy, load_policy, load_q_actor, resolve_policy
 
 
 def eval_env_cfg():
@@ -41,7 +42,7 @@ def test_not_a_policy_file_is_named(tmp_path):
         resolve_policy(str(tmp_path / "missing.pt"))
 
 
-@pytest.mark.parametrize("name", sorted(SHIPPED))
+@pytest.mark.parametrize("name", sorted(n for n in SHIPPED if not is_goal_policy(SHIPPED[n])))
 def test_shipped_policy_loads_acts_and_has_a_model_card(name):
     env_cfg, maps = eval_env_cfg()
     actor, env = load_q_actor(name, env_cfg, maps, num_envs=2)
@@ -53,6 +54,18 @@ def test_shipped_policy_loads_acts_and_has_a_model_card(name):
     # the card states the training the file itself holds
     state = read_checkpoint(SHIPPED[name])
     assert f"Frames: {state['frames']:,}. Gradient updates: {state['updates']:,}." in card
+
+
+@pytest.mark.parametrize("name", sorted(n for n in SHIPPED if is_goal_policy(SHIPPED[n])))
+def test_shipped_goal_policy_loads_explores_and_has_a_model_card(name):
+    policy, env = load_policy(name, num_envs=2)
+    td = env.rollout(40, policy, break_when_any_done=False)
+    assert td["action"].shape == (2, 40) and (td["next", "coverage"][:, -1] > 0.05).all()
+    card = SHIPPED[name].with_suffix(".md").read_text()
+    for field in ("decisions", "wall time", "hardware", "seed", "explore.training.goal"):
+        assert field in card.lower()
+    figures = torch.load(SHIPPED[name], weights_only=True)["figures"]
+    assert f"Decisions: {figures['decisions']:,}. Gradient updates: {figures['updates']:,}." in card
 
 
 def test_unreadable_files_get_one_message_naming_them(tmp_path):

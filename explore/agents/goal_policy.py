@@ -38,6 +38,10 @@ from explore.contract import (
 )
 from explore.sim.params import SimParams
 
+NEAREST_POSE = FEATURES.index("nearest_pose")
+DEPARTURE_PHASES = (0, 25, 50, 100, 150)
+"""The first env step (from 0) of each episode phase that :class:`GoalPolicy` counts its
+decisions and departures by: steps 1-25, 26-50, 51-100, 101-150, 151 on."""
 GOAL_POLICY_KIND = "goal_dqn"
 """The ``kind`` entry of a saved goal policy (:func:`save_goal_policy`)."""
 
@@ -85,15 +89,24 @@ class GoalPolicy(TensorDictModuleBase):
         self.out_keys = ["action"]
         self.chooser = chooser
         self.driver = GoalDriver(params, settings)
-        self.decisions = 0
-        """how many goals were chosen since the last :meth:`reset` of every row"""
+        self.decisions = torch.zeros(len(DEPARTURE_PHASES), dtype=torch.int64)
+        """``[P]`` goals chosen since the last :meth:`reset` of every row, by the episode
+        phase (:data:`DEPARTURE_PHASES`) of the env step they were chosen at"""
+        self.departures = torch.zeros(len(DEPARTURE_PHASES), dtype=torch.int64)
+        """``[P]`` of those, the choices of another cluster than the nearest viewing pose's
+        (``nearest_frontier``'s, candidate 0 when it is flagged)"""
+        self._steps: torch.Tensor | None = None  # [B] env steps of each row's episode so far
 
     def reset(self, mask: torch.Tensor | None = None) -> None:
         """Forget the goals (and maps) of the rows flagged by ``mask`` ``[B]`` bool (all if
         None)."""
         self.driver.reset(mask)
         if mask is None:
-            self.decisions = 0
+            self.decisions.zero_()
+            self.departures.zero_()
+            self._steps = None
+        elif self._steps is not None:
+            self._steps[mask.reshape(-1).cpu()] = 0
 
     def _choose(self, belief: torch.Tensor, pose: torch.Tensor, rows: torch.Tensor) -> None:
         """List the candidates of ``rows`` ``[B]`` bool, let the chooser pick, give the goals.
@@ -113,12 +126,17 @@ class GoalPolicy(TensorDictModuleBase):
         )
         choice = self.chooser(inputs).get("action").reshape(-1).to(torch.int64).cpu()
         self.driver.choose(choice, index)
-        self.decisions += index.numel()
+        phase = torch.bucketize(self._steps[index], torch.tensor(DEPARTURE_PHASES), right=True)
+        departed = (choice[index] != 0) & (features[index, 0, NEAREST_POSE] > 0)
+        self.decisions += torch.bincount(phase - 1, minlength=len(DEPARTURE_PHASES))
+        self.departures += torch.bincount(phase[departed] - 1, minlength=len(DEPARTURE_PHASES))
 
     @torch.no_grad()
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         belief, pose = tensordict.get(BELIEF_KEY), tensordict.get(POSE_KEY)
         collided = tensordict.get(COLLIDED_KEY, None)
+        if self._steps is None or self._steps.shape[0] != belief.shape[0]:
+            self._steps = torch.zeros(belief.shape[0], dtype=torch.int64)
         if IS_INIT_KEY in tensordict.keys():
             self.reset(tensordict.get(IS_INIT_KEY).reshape(-1))
         action = self.driver.act(belief, pose, collided)
@@ -128,6 +146,7 @@ class GoalPolicy(TensorDictModuleBase):
             fresh = self.driver.act(belief, pose, collided, rows=ended)
             action = torch.where(ended, fresh, action)
         action = torch.where(action < 0, TURN_LEFT, action)
+        self._steps += 1
         tensordict.set("action", action.to(belief.device))
         return tensordict
 
@@ -155,6 +174,11 @@ def is_goal_policy(path: str | Path) -> bool:
     except (RuntimeError, EOFError, pickle.UnpicklingError):  # not a file torch can read safely
         return False
     return isinstance(saved, dict) and saved.get("kind") == GOAL_POLICY_KIND
+
+
+def goal_policy_config(path: str | Path) -> dict:
+    """The training config stored in a goal policy file (its ``env`` and ``goal`` groups)."""
+    return torch.load(path, map_location="cpu", weights_only=True)["config"]
 
 
 def load_goal_policy(path: str | Path, params: SimParams) -> GoalPolicy:

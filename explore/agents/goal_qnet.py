@@ -54,7 +54,7 @@ class GoalQNetwork(nn.Module):
         >>> import torch
         >>> from explore.agents.goal_qnet import GoalQNetwork
         >>> net = GoalQNetwork(num_features=7)
-        >>> features, mask = torch.rand(2, 8, 6), torch.ones(2, 8, dtype=torch.bool)
+        >>> features, mask = torch.rand(2, 8, 7), torch.ones(2, 8, dtype=torch.bool)
         >>> net(features, mask).shape
         torch.Size([2, 8])
         >>> order = torch.randperm(8)  # candidates scored alike in any order

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from omegaconf import DictConfig, OmegaConf
-from torchrl.envs import TransformedEnv
+from torchrl.envs import Compose, InitTracker, StepCounter, TransformedEnv
 from torchrl.modules import QValueActor
 
 from explore.agents.checkpoint import (
@@ -27,9 +27,16 @@ from explore.agents.checkpoint import (
     save_checkpoint,
 )
 from explore.agents.dqn import make_q_actor
+from explore.agents.goal_policy import (
+    GoalPolicy,
+    goal_policy_config,
+    is_goal_policy,
+    load_goal_policy,
+)
 from explore.config import OBSERVATION_SETTINGS
+from explore.envs import GridExplorerEnv
 from explore.maps import MapSet
-from explore.pipeline import eval_env_config, load_maps, make_env
+from explore.pipeline import eval_env_config, load_maps, make_env, sim_params
 
 logger = logging.getLogger(__name__)
 
@@ -90,27 +97,37 @@ def load_policy(
     device: str = "cpu",
     seed: int = 0,
     steps: int = 200,
-) -> tuple[QValueActor, TransformedEnv]:
-    """A shipped or exported policy as a TorchRL actor, with the env it observes through.
+) -> tuple[QValueActor | GoalPolicy, TransformedEnv]:
+    """A shipped or exported policy as a TorchRL policy, with the env it acts in.
 
     Args:
-        name: shipped policy name (:data:`SHIPPED`) or a policy / checkpoint file.
+        name: shipped policy name (:data:`SHIPPED`) or a policy / checkpoint / goal policy file.
         maps: a :class:`~explore.maps.MapSet`; default: 16 procedural plans (seed ``seed``) at
             the policy's simulator resolution.
         num_envs, device, seed: of the env.
         steps: episode budget (``StepCounter``); no early termination, no reward shaping.
 
     Returns:
-        ``(actor, env)``: a greedy ``QValueActor`` (``observation`` -> ``action``) and the
-        composed env of its training config (:func:`explore.pipeline.make_env`, keeping
-        ``belief``), e.g. ``env.rollout(steps, actor)``.
+        ``(policy, env)``, e.g. ``env.rollout(steps, policy)``. For a ``train.py`` policy: a
+        greedy ``QValueActor`` (``observation`` -> ``action``) and the composed env of its
+        training config (:func:`explore.pipeline.make_env`, keeping ``belief``). For a goal
+        policy (``dqn_goal_houseexpo``): a :class:`~explore.agents.goal_policy.GoalPolicy`
+        (``belief``, ``pose``, ``collided`` -> ``action``, on the CPU; ``is_init`` starts its rows
+        afresh) and the simulator.
     """
     path = resolve_policy(name)
-    env_cfg = eval_env_config(OmegaConf.create(read_checkpoint(path)["config"]).env, steps)
+    goal = is_goal_policy(path)
+    config = goal_policy_config(path) if goal else read_checkpoint(path)["config"]
+    env_cfg = eval_env_config(OmegaConf.create(config).env, steps)
     if maps is None:
         procedural = OmegaConf.merge(env_cfg, {"source": "procedural"})
         maps = load_maps(procedural, num_maps=16, seed=seed)
-    return load_q_actor(path, env_cfg, maps, num_envs=num_envs, device=device, seed=seed)
+    if not goal:
+        return load_q_actor(path, env_cfg, maps, num_envs=num_envs, device=device, seed=seed)
+    params = sim_params(env_cfg)
+    base = GridExplorerEnv(maps, batch_size=num_envs, params=params, device=device, seed=seed)
+    env = TransformedEnv(base, Compose(StepCounter(max_steps=steps), InitTracker()))
+    return load_goal_policy(path, params), env
 
 
 def export_policy(checkpoint: str | Path, out: str | Path) -> Path:
