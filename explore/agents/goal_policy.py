@@ -29,6 +29,7 @@ from explore.contract import (
     ACTION_MASK_KEY,
     BELIEF_KEY,
     COLLIDED_KEY,
+    EPISODE_STEPS_KEY,
     GOAL_CELLS_KEY,
     GOAL_FEATURES_KEY,
     GOAL_MASK_KEY,
@@ -110,8 +111,8 @@ class GoalPolicy(TensorDictModuleBase):
 
     def _choose(self, belief: torch.Tensor, pose: torch.Tensor, rows: torch.Tensor) -> None:
         """List the candidates of ``rows`` ``[B]`` bool, let the chooser pick, give the goals.
-        The chooser sees the whole batch (``belief``, ``goal_cells`` and the candidates; none
-        listed outside ``rows``); only the choices of ``rows`` are taken."""
+        The chooser sees the whole batch (``belief``, ``goal_cells``, ``episode_steps`` and the
+        candidates; none listed outside ``rows``); only the choices of ``rows`` are taken."""
         index = rows.nonzero().reshape(-1)
         features, goal_mask = self.driver.candidates(belief, pose, index)
         inputs = TensorDict(
@@ -121,6 +122,7 @@ class GoalPolicy(TensorDictModuleBase):
                 GOAL_MASK_KEY: goal_mask,
                 GOAL_CELLS_KEY: torch.where(goal_mask, self.driver.goal_cells, -1),
                 ACTION_MASK_KEY: action_mask_of(goal_mask),
+                EPISODE_STEPS_KEY: self._steps[:, None].clone(),
             },
             batch_size=[rows.shape[0]],
         )
