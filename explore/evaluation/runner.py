@@ -6,6 +6,7 @@ Loads the maps once, runs every policy on every map from the same start (``start
 comparison of :mod:`explore.evaluation.paired`) and the GIF, and returns the summaries.
 """
 
+import argparse
 import json
 import logging
 import re
@@ -79,6 +80,21 @@ def eval_setup(overrides: list[str]) -> tuple[DictConfig, MapSet, SimParams]:
     with initialize_config_dir(config_dir=str(CONFIGS), version_base="1.3"):
         cfg = compose(config_name="eval", overrides=overrides)
     return cfg, load_eval_maps(cfg), sim_params(eval_env_config(cfg.env, cfg.steps))
+
+
+def study_setup(
+    parser: argparse.ArgumentParser, argv: list[str] | None
+) -> tuple[argparse.Namespace, DictConfig, MapSet, SimParams]:
+    """Parse a study's command line with the options every study shares added to ``parser``
+    (``--threads``, ``--out`` for its JSON figures, and ``configs/eval.yaml`` overrides), set
+    the threads, and return the arguments with :func:`eval_setup`'s config, maps and
+    parameters."""
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--out", type=Path, default=None, help="write the figures as JSON")
+    parser.add_argument("overrides", nargs="*", help="configs/eval.yaml overrides (maps, env)")
+    args = parser.parse_args(argv)
+    use_threads(args.threads)
+    return (args, *eval_setup(args.overrides))
 
 
 def run_evaluation(cfg: DictConfig, out_dir: str | Path) -> dict:

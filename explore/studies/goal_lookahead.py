@@ -16,7 +16,6 @@ from its start (``K`` rows per house, one per candidate), one round per decision
 
 import argparse
 import json
-from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
@@ -29,8 +28,7 @@ from explore.contract import EPISODE_STEPS_KEY, GOAL_MASK_KEY
 from explore.envs.grid_explorer import GridExplorerEnv
 from explore.evaluation.metrics import coverage_auc
 from explore.evaluation.protocol import run_episodes
-from explore.evaluation.runner import eval_setup
-from explore.threads import use_threads
+from explore.evaluation.runner import study_setup
 
 
 class ScriptedChooser(TensorDictModuleBase):
@@ -110,12 +108,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trial-steps", type=int, default=40)
     parser.add_argument("--candidates", type=int, default=8)
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--out", type=Path, default=None)
-    parser.add_argument("overrides", nargs="*", help="configs/eval.yaml overrides (maps, env)")
-    args = parser.parse_args(argv)
-    use_threads(args.threads)
-    cfg, maps, params = eval_setup(args.overrides)
+    args, cfg, maps, params = study_setup(parser, argv)
     figures = goal_lookahead(
         maps, params, cfg.start_seed, cfg.steps, args.trial_steps, args.candidates
     )

@@ -34,8 +34,7 @@ from explore.baselines import BASELINES, make_baseline
 from explore.contract import ACTION_MASK_KEY, COVERAGE_KEY
 from explore.envs.grid_explorer import GridExplorerEnv
 from explore.evaluation.metrics import coverage_auc
-from explore.evaluation.runner import eval_setup
-from explore.threads import use_threads
+from explore.evaluation.runner import study_setup
 
 
 @dataclass
@@ -172,18 +171,13 @@ def read_actions(path: str | Path) -> dict:
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--planner", default="nearest_frontier", choices=sorted(BASELINES))
-    parser.add_argument("--out", type=Path, default=None, help="write the figures as JSON")
-    parser.add_argument("--threads", type=int, default=1)
     parser.add_argument(
         "--trial-steps", type=int, default=None, help="try departures at the first N steps only"
     )
     parser.add_argument(
         "--actions", type=Path, default=None, help="save the maps' actions (torch.save) here"
     )
-    parser.add_argument("overrides", nargs="*", help="configs/eval.yaml overrides (maps, env)")
-    args = parser.parse_args(argv)
-    use_threads(args.threads)
-    cfg, maps, params = eval_setup(args.overrides)
+    args, cfg, maps, params = study_setup(parser, argv)
     planner = make_baseline(args.planner, params)
     env = GridExplorerEnv(maps, batch_size=3 * len(maps), params=params, seed=cfg.seed)
     trials = min(args.trial_steps or cfg.steps, cfg.steps)

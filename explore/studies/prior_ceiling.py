@@ -28,7 +28,6 @@ rule with no prior). The tables go to stdout, the figures to ``--out``.
 import argparse
 import json
 import time
-from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
@@ -41,11 +40,10 @@ from explore.envs.grid_explorer import GridExplorerEnv
 from explore.evaluation.metrics import COVERAGE_STEPS, per_map_metrics, size_terciles, summarise
 from explore.evaluation.paired import paired_differences
 from explore.evaluation.protocol import evaluate
-from explore.evaluation.runner import eval_setup
+from explore.evaluation.runner import study_setup
 from explore.prediction.free_prior import WithFreePrior, with_predicted_prior
 from explore.prediction.model import load_predictor
 from explore.prediction.transform import SHIPPED_WEIGHTS
-from explore.threads import use_threads
 from explore.training.goal_oracle import TrueGainOracle
 
 PRIORS = ("belief", "predicted", "oracle")
@@ -167,12 +165,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--rule", action="append", required=True, help="name[:key=value,...]")
     parser.add_argument("--priors", nargs="+", default=list(PRIORS), choices=PRIORS)
     parser.add_argument("--reference", default="nearest_frontier")
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--out", type=Path, default=None)
-    parser.add_argument("overrides", nargs="*", help="configs/eval.yaml overrides (maps, env)")
-    args = parser.parse_args(argv)
-    use_threads(args.threads)
-    cfg, maps, params = eval_setup(args.overrides)
+    args, cfg, maps, params = study_setup(parser, argv)
     map_index = torch.arange(len(maps))
     terciles = size_terciles(maps.component_free_cells.to(torch.float32))
     runs = {label(args.reference, {}, "belief"): (args.reference, {}, "belief")}
