@@ -23,7 +23,11 @@ from explore.baselines.goal_rows import (
     gains_at,
     goal_state,
 )
-from explore.baselines.motion_planners import NearestFrontierPlanner, NearestFrontierSettings
+from explore.baselines.motion_planners import (
+    NearestFrontierPlanner,
+    NearestFrontierSettings,
+    prior_array,
+)
 from explore.baselines.motion_rows import (
     RowMemo,
     RowState,
@@ -135,15 +139,11 @@ class GoalDriver:
         ``cells [B, K]`` int64 (flat, -1: none, 0 there), each unknown cell of ``belief
         [B, H, W]`` counted by ``free_prior [B, H, W]``'s probability of free, as the
         ``gain_m2`` feature counts it (:func:`~explore.baselines.goal_rows.gains_at`)."""
-        if free_prior.shape != belief.shape:
-            raise ValueError(
-                f"free_prior must have the belief's shape {list(belief.shape)}, "
-                f"got {list(free_prior.shape)}"
-            )
+        prior = prior_array(free_prior, belief.shape)
         gains = np.zeros(tuple(cells.shape), dtype=np.float32)
         gains_at(
             np.ascontiguousarray(belief.cpu().numpy()),
-            np.ascontiguousarray(free_prior.to("cpu", torch.float32).numpy()),
+            prior,
             np.ascontiguousarray(cells.to("cpu", torch.int64).numpy()),
             self._config.range_cells,
             self._config.cell_m,
@@ -194,15 +194,7 @@ class GoalDriver:
         """
         belief_np, pos, heading, angle = self._inputs(belief, pose)
         num, height, width = belief_np.shape
-        if free_prior is None:
-            prior = np.zeros((num, 0, 0), dtype=np.float32)
-        elif free_prior.shape != belief.shape:
-            raise ValueError(
-                f"free_prior must have the belief's shape {list(belief.shape)}, "
-                f"got {list(free_prior.shape)}"
-            )
-        else:
-            prior = np.ascontiguousarray(free_prior.to("cpu", torch.float32).numpy())
+        prior = prior_array(free_prior, belief.shape)
         rows_np = self._rows(rows, num)
         features = np.zeros((num, self.max_candidates, self.num_features), dtype=np.float32)
         mask = np.zeros((num, self.max_candidates), dtype=bool)

@@ -211,6 +211,20 @@ class ExploreLiteSettings(MotionPlannerSettings):
         check_at_least(self, 0, "potential_scale", "gain_scale", "min_frontier_size_m")
 
 
+def prior_array(free_prior: torch.Tensor | None, shape: torch.Size) -> np.ndarray:
+    """``free_prior [B, H, W]`` as the kernels read it (float32 numpy on the CPU), or
+    ``[B, 0, 0]`` when None (every unknown cell counts 1); raises ValueError naming both shapes
+    when it is not the belief's ``shape``."""
+    if free_prior is None:
+        return np.zeros((shape[0], 0, 0), dtype=np.float32)
+    if free_prior.shape != shape:
+        raise ValueError(
+            f"{FREE_PRIOR_KEY} must have the belief's shape {list(shape)}, "
+            f"got {list(free_prior.shape)}"
+        )
+    return np.ascontiguousarray(free_prior.to("cpu", torch.float32).numpy())
+
+
 class MotionFrontierPlanner(TensorDictModuleBase):
     """Frontier exploration planned over the robot's real moves (module docstring); subclasses
     fix the objective and the smallest cluster.
@@ -299,13 +313,7 @@ class MotionFrontierPlanner(TensorDictModuleBase):
                 f"{type(self).__name__} reads {FREE_PRIOR_KEY!r} [B, H, W] (reads_free_prior="
                 "True): put a FreePriorModule before it (explore.prediction.free_prior)"
             )
-        prior = tensordict.get(FREE_PRIOR_KEY)
-        if prior.shape != shape:
-            raise ValueError(
-                f"{FREE_PRIOR_KEY} must have the belief's shape {list(shape)}, "
-                f"got {list(prior.shape)}"
-            )
-        return np.ascontiguousarray(prior.to("cpu", torch.float32).numpy())
+        return prior_array(tensordict.get(FREE_PRIOR_KEY), shape)
 
     @property
     def no_goal(self) -> torch.Tensor:

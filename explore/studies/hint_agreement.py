@@ -11,6 +11,9 @@ frontier planner at every step; this measures, on the eval protocol's episodes (
 greedy, the full step budget), the fraction of steps whose ``action`` equals
 ``planner_action`` over each phase.
 
+For a goal policy (``dqn_goal_houseexpo``) it counts the decisions that choose another
+frontier cluster than ``nearest_frontier``'s (candidate 0), by phase of the episode.
+
 With ``--bonus``, the policy acts through :class:`HintBonus` for each bonus in turn, and each
 one's AUC is compared map by map with following the hint (the planner itself, on the same
 episodes' starts): its paired difference, 95% bootstrap interval and maps better / worse.
@@ -26,6 +29,12 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
 
 from explore.agents.checkpoint import read_checkpoint
+from explore.agents.goal_policy import (
+    DEPARTURE_PHASES,
+    GoalPolicy,
+    goal_policy_config,
+    is_goal_policy,
+)
 from explore.contract import PLANNER_ACTION_KEY
 from explore.evaluation.metrics import coverage_auc
 from explore.evaluation.paired import bootstrap_interval
@@ -115,16 +124,42 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     )
     args = parser.parse_args(argv)
     use_threads(args.threads)
-    trained = OmegaConf.create(read_checkpoint(resolve_policy(args.policy))["config"])
+    path = resolve_policy(args.policy)
+    goal = is_goal_policy(path)
+    trained = OmegaConf.create(
+        goal_policy_config(path) if goal else read_checkpoint(path)["config"]
+    )
     env_cfg = OmegaConf.merge(trained.env, {"houseexpo_path": args.houseexpo_path})
     # the maps at the policy's own resolution
     maps = load_maps(env_cfg, id_file=args.id_file, limit=args.limit)
     actor, env = load_policy(args.policy, maps=maps, num_envs=len(maps))
+    if goal:
+        return goal_departures(actor, env)
     if args.bonus is not None:
         return bonus_comparison(actor, env, args.bonus)
     result = hint_agreement(actor, env)
     for phase, value in result.items():
         print(f"steps {phase}: the action is the planner's in {value:.3f} of steps")
+    return result
+
+
+def goal_departures(policy: GoalPolicy, env: EnvBase, steps: int = 200) -> dict[str, float]:
+    """A goal policy's decisions on ``env``'s maps (row ``i`` on map ``i``, start seed 0), and
+    the share of them that choose another cluster than ``nearest_frontier``'s, by phase of the
+    episode (:data:`~explore.agents.goal_policy.DEPARTURE_PHASES`). Printed and returned."""
+    run_episodes(policy, env, torch.arange(env.batch_size[0]), 0, steps)
+    ends = (*DEPARTURE_PHASES[1:], steps)
+    result = {}
+    for k, (first, last) in enumerate(zip(DEPARTURE_PHASES, ends, strict=True)):
+        if first >= steps:
+            break
+        last = min(last, steps)
+        decisions, departures = int(policy.decisions[k]), int(policy.departures[k])
+        result[f"{first + 1}-{last}"] = departures / max(decisions, 1)
+        print(f"steps {first + 1}-{last}: {departures} of {decisions} decisions depart")
+    total, departed = int(policy.decisions.sum()), int(policy.departures.sum())
+    result["all"] = departed / max(total, 1)
+    print(f"all steps: {departed} of {total} decisions depart ({result['all']:.3f})")
     return result
 
 

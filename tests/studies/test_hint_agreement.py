@@ -11,6 +11,7 @@ from tensordict.nn import TensorDictModule
 from torchrl.envs import TransformedEnv
 
 from explore.agents.dqn import make_q_actor
+from explore.agents.goal_policy import GoalPolicy
 from explore.baselines import NearestFrontierPolicy
 from explore.config import TrainConfig
 from explore.contract import PLANNER_ACTION_KEY
@@ -18,7 +19,12 @@ from explore.envs import GridExplorerEnv
 from explore.maps.procedural import procedural_mapset
 from explore.pipeline import make_env
 from explore.sim.params import SimParams
-from explore.studies.hint_agreement import HintBonus, bonus_comparison, hint_agreement
+from explore.studies.hint_agreement import (
+    HintBonus,
+    bonus_comparison,
+    goal_departures,
+    hint_agreement,
+)
 from explore.transforms import PlannerHintTransform
 
 PARAMS = SimParams()
@@ -63,3 +69,15 @@ def test_a_bonus_comparison_of_an_infinite_bonus_is_the_planner():
     assert figures["inf"]["gain"] == 0.0 and figures["inf"]["departures"] == 0.0
     assert figures["inf"]["better"] == figures["inf"]["worse"] == 0
     assert 0.0 <= figures["0.0"]["departures"] <= 1.0  # an untrained network's own choices
+
+
+def test_a_goal_policy_that_always_takes_the_planners_cluster_never_departs():
+    def choose(mask: torch.Tensor, last: bool) -> torch.Tensor:
+        return (mask.sum(1) - 1).clamp(min=0) if last else torch.zeros(mask.shape[0], dtype=int)
+
+    for last, departs in ((False, False), (True, True)):
+        chooser = TensorDictModule(lambda m, last=last: choose(m, last), ["goal_mask"], ["action"])
+        policy = GoalPolicy(chooser, PARAMS)
+        result = goal_departures(policy, GridExplorerEnv(MAPS, batch_size=2, seed=0), steps=40)
+        assert list(result) == ["1-25", "26-40", "all"]
+        assert (result["all"] > 0) == departs
