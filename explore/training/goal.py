@@ -8,8 +8,11 @@ decision, discounted per env step. The learner is TorchRL's: ``DQNLoss`` (double
 target copied every ``target_update_interval`` updates), its TD(0) target discounted by
 ``gamma ** decision_steps`` (the loss's ``steps_to_next_obs``, a semi-MDP; with ``n_step`` > 1,
 over ``n`` chained decisions: :mod:`explore.training.semi_mdp`), a proportional
-prioritized buffer and a ``Collector`` with epsilon-greedy over the action mask. The network is
-:class:`~explore.agents.goal_qnet.GoalQNetwork`. Policy files
+prioritized buffer and a ``Collector`` with epsilon-greedy over the action mask. With
+``demo_weight`` > 0 every decision collected is labelled with the choice of a true-map oracle
+(:class:`~explore.training.goal_oracle.TrueGainOracle`, training houses only), DQfD's margin
+loss pulls towards it, and the oracle drives the first ``demo_decisions`` decisions. The
+network is :class:`~explore.agents.goal_qnet.GoalQNetwork`. Policy files
 (:func:`~explore.agents.goal_policy.save_goal_policy`, which ``eval.py`` evaluates as any
 policy) go to ``checkpoints/`` every ``checkpoint_every`` decisions and at the end, with
 ``train_log.csv`` beside them.
