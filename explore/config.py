@@ -475,8 +475,16 @@ class GoalTrainConfig:
     n_step: int = ranged(1, 1)
     """decisions chained into one transition (n-step returns over the semi-MDP)"""
     demo_weight: float = ranged(0.0, 0.0)
-    """weight of DQfD's margin loss on the true-map oracle's choice, labelled on every
-    decision collected (explore.training.goal_oracle); 0: no oracle"""
+    """weight of DQfD's margin loss on the true-map oracle's choices; 0: no oracle"""
+    demo_source: str = one_of("true_gain", ("true_gain", "lookahead"))
+    """the oracle: true_gain labels every decision collected (explore.training.goal_oracle);
+    lookahead replays the demonstrations of demo_file (explore.training.goal_demos)"""
+    demo_file: str | None = None
+    """the lookahead's demonstrations, on training houses (python -m explore.training.goal_demos)"""
+    demo_pretrain_updates: int = ranged(0, 0)
+    """updates on the lookahead's demonstrations alone, before collecting"""
+    demo_updates_per_batch: int = ranged(1, 0)
+    """updates on the lookahead's demonstrations per batch collected, beside updates_per_batch"""
     demo_margin: float = ranged(0.8, 0.0)
     """the margin the oracle's choice must win by"""
     demo_decisions: int = ranged(0, 0)
@@ -673,6 +681,29 @@ def goal_train_config_problems(cfg: DictConfig) -> list[str]:
     if cfg.demo_decisions > 0 and cfg.demo_weight == 0:
         problems.append(
             f"demo_decisions={cfg.demo_decisions} needs demo_weight > 0 (the oracle's labels)"
+        )
+    return problems + _goal_demo_problems(cfg)
+
+
+def _goal_demo_problems(cfg: DictConfig) -> list[str]:
+    """The lookahead oracle's settings: ``demo_file`` exists, with ``demo_weight`` > 0, and the
+    lookahead does not drive (its labels are recorded, not made online)."""
+    if cfg.demo_source != "lookahead":
+        if cfg.demo_file is not None:
+            return [f"demo_file={cfg.demo_file!r} needs demo_source=lookahead"]
+        return []
+    problems = []
+    if cfg.demo_file is None or not Path(cfg.demo_file).is_file():
+        problems.append(
+            f"demo_source=lookahead needs demo_file, the lookahead's demonstrations (python -m "
+            f"explore.training.goal_demos); demo_file={cfg.demo_file!r} is no file"
+        )
+    if cfg.demo_weight == 0:
+        problems.append("demo_source=lookahead needs demo_weight > 0 (its margin loss)")
+    if cfg.demo_decisions > 0:
+        problems.append(
+            f"demo_decisions={cfg.demo_decisions} needs demo_source=true_gain: the lookahead's "
+            "choices are recorded, it cannot drive the collection"
         )
     return problems
 

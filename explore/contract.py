@@ -91,6 +91,9 @@ GOAL_MASK_KEY: Final = "goal_mask"
 GOAL_CELLS_KEY: Final = "goal_cells"
 DECISION_STEPS_KEY: Final = "decision_steps"
 EPISODE_STEPS_KEY: Final = "episode_steps"
+# [B] bool a goal chooser may write: the row's next decision takes candidate 0 (nearest_frontier's
+# cluster), so that only this candidate need be listed
+FOLLOW_PLANNER_KEY: Final = "follow_planner"
 
 FORWARD: Final = 0
 TURN_LEFT: Final = 1

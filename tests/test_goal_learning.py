@@ -20,7 +20,7 @@ from explore.agents.goal_qnet import GoalQNetSettings, GoalQNetwork
 from explore.baselines.goal_driver import GoalDriverSettings
 from explore.baselines.goal_rows import FEATURES
 from explore.config import goal_train_config_problems
-from explore.contract import GOAL_FEATURES_KEY, GOAL_MASK_KEY
+from explore.contract import FOLLOW_PLANNER_KEY, GOAL_FEATURES_KEY, GOAL_MASK_KEY
 from explore.envs import GoalEnvSettings, GoalExplorerEnv, GridExplorerEnv
 from explore.evaluation.lineup import lineup_problems
 from explore.evaluation.protocol import run_episodes
@@ -62,6 +62,32 @@ def test_the_policy_of_env_steps_makes_the_goal_envs_decisions():
     assert policy.decisions.sum() == decisions
     assert policy.departures.sum() == 0  # always the nearest viewing pose's cluster
     assert policy.decisions[0] > 0  # the first 25 steps decide
+
+
+class FollowsPlanner(Nearest):
+    """Always the first candidate, saying so (``follow_planner``); records the candidates
+    listed."""
+
+    def __init__(self):
+        super().__init__()
+        self.listed = []
+
+    def forward(self, tensordict):
+        self.listed.append(tensordict.get(GOAL_MASK_KEY).sum(1))
+        tensordict.set(FOLLOW_PLANNER_KEY, torch.ones(tensordict.batch_size[0], dtype=torch.bool))
+        return super().forward(tensordict)
+
+
+def test_a_chooser_that_follows_the_planner_lists_only_its_cluster_and_moves_the_same():
+    maps = procedural_mapset(3, seed=5)
+    coverage = []
+    for chooser in (Nearest(), FollowsPlanner()):
+        policy = GoalPolicy(chooser, PARAMS, GoalDriverSettings(max_candidates=K))
+        base = GridExplorerEnv(maps, batch_size=3, params=PARAMS, seed=0)
+        coverage.append(run_episodes(policy, base, torch.arange(3), 0, 120).coverage)
+    assert torch.equal(coverage[0], coverage[1])
+    listed = torch.cat(chooser.listed[1:])  # after its first decision, only the planner's
+    assert (listed <= 1).all() and (listed == 1).any()
 
 
 def test_a_saved_goal_policy_loads_back_and_is_evaluated_as_any_policy(tmp_path):

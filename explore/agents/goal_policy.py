@@ -7,7 +7,9 @@ writing ``action [B]``, e.g. the greedy :class:`~torchrl.modules.QValueActor` ov
 :class:`~explore.agents.goal_qnet.GoalQNetwork`). At each env step the driver steps every row
 towards its goal; a row whose goal ended (or that has none yet) gets its candidates listed,
 the chooser picks one, and the driver takes the first step towards it: the same decisions, at
-the same env steps, as in :class:`~explore.envs.goal_env.GoalExplorerEnv`.
+the same env steps, as in :class:`~explore.envs.goal_env.GoalExplorerEnv`. A chooser that
+writes ``follow_planner [B]`` bool commits those rows to candidate 0 at their next decision:
+they then list only ``nearest_frontier``'s cluster, at a tenth of the cost (rollouts).
 
 :func:`goal_actor` builds the greedy Q-value actor over a network; :func:`save_goal_policy` and
 :func:`load_goal_policy` write and read a trained one (``kind: goal_dqn``).
@@ -30,6 +32,7 @@ from explore.contract import (
     BELIEF_KEY,
     COLLIDED_KEY,
     EPISODE_STEPS_KEY,
+    FOLLOW_PLANNER_KEY,
     GOAL_CELLS_KEY,
     GOAL_FEATURES_KEY,
     GOAL_MASK_KEY,
@@ -97,6 +100,7 @@ class GoalPolicy(TensorDictModuleBase):
         """``[P]`` of those, the choices of another cluster than the nearest viewing pose's
         (``nearest_frontier``'s, candidate 0 when it is flagged)"""
         self._steps: torch.Tensor | None = None  # [B] env steps of each row's episode so far
+        self._follow: torch.Tensor | None = None  # [B] rows whose next choice is candidate 0
 
     def reset(self, mask: torch.Tensor | None = None) -> None:
         """Forget the goals (and maps) of the rows flagged by ``mask`` ``[B]`` bool (all if
@@ -105,16 +109,17 @@ class GoalPolicy(TensorDictModuleBase):
         if mask is None:
             self.decisions.zero_()
             self.departures.zero_()
-            self._steps = None
+            self._steps = self._follow = None
         elif self._steps is not None:
             self._steps[mask.reshape(-1).cpu()] = 0
+            self._follow[mask.reshape(-1).cpu()] = False
 
     def _choose(self, belief: torch.Tensor, pose: torch.Tensor, rows: torch.Tensor) -> None:
         """List the candidates of ``rows`` ``[B]`` bool, let the chooser pick, give the goals.
         The chooser sees the whole batch (``belief``, ``goal_cells``, ``episode_steps`` and the
         candidates; none listed outside ``rows``); only the choices of ``rows`` are taken."""
         index = rows.nonzero().reshape(-1)
-        features, goal_mask = self.driver.candidates(belief, pose, index)
+        features, goal_mask = self.driver.candidates(belief, pose, index, planner_only=self._follow)
         inputs = TensorDict(
             {
                 BELIEF_KEY: belief,
@@ -126,7 +131,11 @@ class GoalPolicy(TensorDictModuleBase):
             },
             batch_size=[rows.shape[0]],
         )
-        choice = self.chooser(inputs).get("action").reshape(-1).to(torch.int64).cpu()
+        chosen = self.chooser(inputs)
+        choice = chosen.get("action").reshape(-1).to(torch.int64).cpu()
+        if FOLLOW_PLANNER_KEY in chosen.keys():
+            follow = chosen.get(FOLLOW_PLANNER_KEY).reshape(-1).cpu()
+            self._follow[index] = follow[index]
         self.driver.choose(choice, index)
         phase = torch.bucketize(self._steps[index], torch.tensor(DEPARTURE_PHASES), right=True)
         departed = (choice[index] != 0) & (features[index, 0, NEAREST_POSE] > 0)
@@ -139,6 +148,7 @@ class GoalPolicy(TensorDictModuleBase):
         collided = tensordict.get(COLLIDED_KEY, None)
         if self._steps is None or self._steps.shape[0] != belief.shape[0]:
             self._steps = torch.zeros(belief.shape[0], dtype=torch.int64)
+            self._follow = torch.zeros(belief.shape[0], dtype=torch.bool)
         if IS_INIT_KEY in tensordict.keys():
             self.reset(tensordict.get(IS_INIT_KEY).reshape(-1))
         action = self.driver.act(belief, pose, collided)

@@ -175,6 +175,7 @@ class GoalDriver:
         pose: torch.Tensor,
         rows: torch.Tensor | None = None,
         free_prior: torch.Tensor | None = None,
+        planner_only: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """List the candidate goals of ``rows`` (all rows if None) and forget their goals.
 
@@ -183,6 +184,10 @@ class GoalDriver:
             rows: ``[R]`` int64 distinct rows.
             free_prior: ``[B, H, W]`` float32 probability of free, that the gain feature counts
                 over unknown cells (None: each unknown cell counts 1).
+            planner_only: ``[B]`` bool rows that will choose candidate 0 (rollouts that
+                follow ``nearest_frontier``): each lists only the cluster of its planned
+                viewing pose, flagged ``nearest_pose`` and with no other feature, which moves
+                the same at a fraction of the cost (None: no row).
 
         Returns:
             ``features [B, K, F]`` float32 (:data:`~explore.baselines.goal_rows.FEATURES`,
@@ -196,6 +201,9 @@ class GoalDriver:
         num, height, width = belief_np.shape
         prior = prior_array(free_prior, belief.shape)
         rows_np = self._rows(rows, num)
+        quick = np.zeros(num, dtype=bool)
+        if planner_only is not None:
+            quick = planner_only.reshape(-1).cpu().numpy().astype(bool)
         features = np.zeros((num, self.max_candidates, self.num_features), dtype=np.float32)
         mask = np.zeros((num, self.max_candidates), dtype=bool)
         goals = self._goals
@@ -210,6 +218,7 @@ class GoalDriver:
                 heading,
                 angle,
                 rows_np[part],
+                quick,
                 self._state,
                 self._memo,
                 goals,

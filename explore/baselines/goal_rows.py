@@ -231,6 +231,23 @@ def _list_candidates(
 
 
 @numba.njit(cache=True, nogil=True)
+def _list_planned(
+    b: int, state: RowState, goals: GoalState, features: np.ndarray, mask: np.ndarray
+) -> None:
+    """Row ``b``'s one candidate when it follows the planner: the cluster of its plan (the
+    nearest viewing pose's), flagged ``nearest_pose``, with no other feature; its cell is the
+    unknown cell the plan reveals."""
+    goals.planned[b] = True
+    goals.cell[b] = -1
+    goals.cell[b, 0] = state.target_u[b]
+    goals.count[b] = 1
+    features[b] = 0.0
+    features[b, 0, 6] = 1.0
+    mask[b] = False
+    mask[b, 0] = True
+
+
+@numba.njit(cache=True, nogil=True)
 def candidate_rows(
     belief: np.ndarray,
     free_prior: np.ndarray,
@@ -238,6 +255,7 @@ def candidate_rows(
     heading: np.ndarray,
     angle: np.ndarray,
     rows: np.ndarray,
+    planner_only: np.ndarray,
     state: RowState,
     memo: RowMemo,
     goals: GoalState,
@@ -264,6 +282,10 @@ def candidate_rows(
     the other clusters, m; ``forward_m``, ``left_m`` the offset from the robot to ``c`` in the
     robot's frame (ahead, to its left), m; ``nearest_pose`` 1 for the cluster of the nearest
     viewing pose, else 0.
+
+    A row flagged in ``planner_only`` ``[B]`` bool that has a plan lists only its plan's
+    cluster (:func:`_list_planned`): the same moves for candidate 0, at the cost of the
+    planner's search alone.
 
     Args:
         belief: ``[B, H, W]`` uint8; pos: ``[B, 2]`` float32 padded positions; heading: ``[B]``
@@ -292,6 +314,9 @@ def candidate_rows(
             scratch,
             stamp,
         )
+        if planner_only[b] and state.plan_len[b] > 0:
+            _list_planned(b, state, goals, features, mask)
+            continue
         stamp = _list_candidates(
             b,
             belief[b],

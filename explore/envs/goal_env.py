@@ -45,6 +45,22 @@ from explore.contract import (
 from explore.envs.grid_explorer import GridExplorerEnv
 
 _PASSED_ON = (BELIEF_KEY, POSE_KEY, COVERAGE_KEY, COLLIDED_KEY, MAP_INDEX_KEY)
+TRANSITION_KEYS = (
+    GOAL_FEATURES_KEY,
+    GOAL_MASK_KEY,
+    ACTION_MASK_KEY,
+    "action",
+    ("next", GOAL_FEATURES_KEY),
+    ("next", GOAL_MASK_KEY),
+    ("next", ACTION_MASK_KEY),
+    ("next", "reward"),
+    ("next", "done"),
+    ("next", "terminated"),
+    ("next", "truncated"),
+    ("next", DECISION_STEPS_KEY),
+)
+"""The entries of a goal-env transition that learning reads, as the replay buffer keeps them
+(no map: about 0.5 KB)."""
 
 
 @dataclass

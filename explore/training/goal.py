@@ -9,9 +9,13 @@ target copied every ``target_update_interval`` updates), its TD(0) target discou
 ``gamma ** decision_steps`` (the loss's ``steps_to_next_obs``, a semi-MDP; with ``n_step`` > 1,
 over ``n`` chained decisions: :mod:`explore.training.semi_mdp`), a proportional
 prioritized buffer and a ``Collector`` with epsilon-greedy over the action mask. With
-``demo_weight`` > 0 every decision collected is labelled with the choice of a true-map oracle
-(:class:`~explore.training.goal_oracle.TrueGainOracle`, training houses only), DQfD's margin
-loss pulls towards it, and the oracle drives the first ``demo_decisions`` decisions. The
+``demo_weight`` > 0 DQfD's margin loss pulls towards a true-map oracle's choices (training houses
+only): with ``demo_source=true_gain`` every decision collected is labelled by
+:class:`~explore.training.goal_oracle.TrueGainOracle`, which drives the first
+``demo_decisions`` decisions; with ``demo_source=lookahead`` the lookahead's demonstrations of
+``demo_file`` (:mod:`explore.training.goal_demos`) fill a prioritized buffer of their own,
+learnt from alone for ``demo_pretrain_updates`` updates and then ``demo_updates_per_batch``
+times per batch, beside the updates on what is collected. The
 network is :class:`~explore.agents.goal_qnet.GoalQNetwork`. Policy files
 (:func:`~explore.agents.goal_policy.save_goal_policy`, which ``eval.py`` evaluates as any
 policy) go to ``checkpoints/`` every ``checkpoint_every`` decisions and at the end, with
@@ -33,42 +37,30 @@ from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, TensorDictPrioritizedReplayBuffer
 from torchrl.modules import EGreedyModule
 from torchrl.objectives import DQNLoss, HardUpdate
-from tqdm import tqdm
+from tqdm import tqdm, trange
 
-import explore.config  # noqa: F401  (registers goal_train_schema and the resolvers)
 from explore.agents.dqn import learn_step
 from explore.agents.goal_policy import goal_actor, save_goal_policy
 from explore.agents.goal_qnet import GoalQNetSettings, GoalQNetwork
+from explore.baselines.goal_driver import GoalDriverSettings
 from explore.baselines.goal_rows import FEATURES
+from explore.config import TEST_SPLIT  # registers goal_train_schema and the resolvers
 from explore.contract import (
     ACTION_MASK_KEY,
     DECISION_STEPS_KEY,
     GOAL_FEATURES_KEY,
-    GOAL_MASK_KEY,
 )
 from explore.envs import GoalEnvSettings, GoalExplorerEnv, GridExplorerEnv
+from explore.envs.goal_env import TRANSITION_KEYS
+from explore.maps.houseexpo import read_ids
 from explore.pipeline import make_maps, sim_params
 from explore.threads import use_threads
+from explore.training.goal_demos import load_demos
 from explore.training.goal_oracle import ORACLE_GOAL_KEY, FollowOracle, TrueGainOracle
 from explore.training.semi_mdp import SemiMarkovNStep
 
 logger = logging.getLogger(__name__)
 
-STORED_KEYS = (
-    GOAL_FEATURES_KEY,
-    GOAL_MASK_KEY,
-    ACTION_MASK_KEY,
-    "action",
-    ("next", GOAL_FEATURES_KEY),
-    ("next", GOAL_MASK_KEY),
-    ("next", ACTION_MASK_KEY),
-    ("next", "reward"),
-    ("next", "done"),
-    ("next", "terminated"),
-    ("next", "truncated"),
-    ("next", DECISION_STEPS_KEY),
-)
-"""What a transition of the goal env keeps in the replay buffer (no map: about 0.5 KB)."""
 LOG_FIELDS = (
     "decisions",
     "updates",
@@ -109,6 +101,8 @@ class GoalLearner(NamedTuple):
     loss: DQNLoss
     updater: HardUpdate
     buffer: TensorDictPrioritizedReplayBuffer
+    demos: TensorDictPrioritizedReplayBuffer | None
+    """the lookahead's demonstrations (None: ``demo_source`` is not ``lookahead``)"""
     optimizer: torch.optim.Optimizer
 
 
@@ -124,7 +118,7 @@ def make_goal_learner(cfg: DictConfig, env: GoalExplorerEnv) -> GoalLearner:
         action_mask_key=ACTION_MASK_KEY,
     )
     follow = None
-    if cfg.demo_weight > 0:
+    if cfg.demo_weight > 0 and cfg.demo_source == "true_gain":
         label = TrueGainOracle(env.base.world, env.driver, cfg.oracle_min_gain_m2)
         follow = FollowOracle(cfg.demo_decisions)
         explorer = TensorDictSequential(label, actor, greedy, follow)
@@ -134,15 +128,47 @@ def make_goal_learner(cfg: DictConfig, env: GoalExplorerEnv) -> GoalLearner:
     loss.make_value_estimator(gamma=cfg.gamma)
     loss.value_estimator.set_keys(steps_to_next_obs=("next", DECISION_STEPS_KEY))
     updater = HardUpdate(loss, value_network_update_interval=cfg.target_update_interval)
-    buffer = TensorDictPrioritizedReplayBuffer(
+    buffer = prioritized_buffer(cfg, cfg.buffer.capacity)
+    demos = lookahead_demos(cfg)
+    optimizer = torch.optim.Adam(loss.value_network_params.values(True, True), lr=cfg.lr)
+    return GoalLearner(net, explorer, greedy, follow, loss, updater, buffer, demos, optimizer)
+
+
+def prioritized_buffer(cfg: DictConfig, capacity: int) -> TensorDictPrioritizedReplayBuffer:
+    """A proportional prioritized buffer of ``capacity`` transitions, as ``cfg.buffer`` says."""
+    return TensorDictPrioritizedReplayBuffer(
         alpha=cfg.buffer.alpha,
         beta=cfg.buffer.beta,
         priority_key="td_error",
-        storage=LazyTensorStorage(cfg.buffer.capacity),
+        storage=LazyTensorStorage(capacity),
         batch_size=cfg.buffer.batch_size,
     )
-    optimizer = torch.optim.Adam(loss.value_network_params.values(True, True), lr=cfg.lr)
-    return GoalLearner(net, explorer, greedy, follow, loss, updater, buffer, optimizer)
+
+
+def lookahead_demos(cfg: DictConfig) -> TensorDictPrioritizedReplayBuffer | None:
+    """The demonstrations of ``cfg.demo_file`` in a buffer of their own, chained into
+    ``n_step`` transitions as the collected decisions are (None unless
+    ``demo_source=lookahead``). Refuses a file made on held-out or test-split houses."""
+    if cfg.demo_source != "lookahead":
+        return None
+    held_out: set[str] = set()
+    if cfg.env.source != "procedural":
+        held_out = set(read_ids(TEST_SPLIT))
+        if cfg.env.eval_id_file:
+            held_out |= set(read_ids(cfg.env.eval_id_file))
+    settings = GoalDriverSettings(**OmegaConf.to_container(cfg.goal))
+    demos, _ = load_demos(cfg.demo_file, settings, held_out)
+    demos = demos.select(*TRANSITION_KEYS, ORACLE_GOAL_KEY)
+    ends = demos.get(("next", "done")).reshape(-1).nonzero().reshape(-1).tolist()
+    chain = SemiMarkovNStep(cfg.n_step, cfg.gamma)
+    starts = [0] + [end + 1 for end in ends[:-1]]
+    transitions = torch.cat(
+        [chain(demos[start : end + 1][None]) for start, end in zip(starts, ends, strict=True)]
+    )
+    buffer = prioritized_buffer(cfg, transitions.shape[0])
+    buffer.extend(transitions)
+    logger.info("%d lookahead demonstrations from %s", transitions.shape[0], cfg.demo_file)
+    return buffer
 
 
 def train_goal(cfg: DictConfig, run_dir: Path) -> dict:
@@ -150,7 +176,9 @@ def train_goal(cfg: DictConfig, run_dir: Path) -> dict:
     use_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
     env = make_goal_env(cfg)
-    net, explorer, greedy, follow, loss, updater, buffer, optimizer = make_goal_learner(cfg, env)
+    net, explorer, greedy, follow, loss, updater, buffer, demos, optimizer = make_goal_learner(
+        cfg, env
+    )
     collector = Collector(
         env,
         explorer,
@@ -160,8 +188,17 @@ def train_goal(cfg: DictConfig, run_dir: Path) -> dict:
         init_random_frames=cfg.init_random_decisions if follow is None else 0,
         auto_register_policy_transforms=False,
     )
-    stored = STORED_KEYS if follow is None else (*STORED_KEYS, ORACLE_GOAL_KEY)
-    demo = None if follow is None else (ORACLE_GOAL_KEY, cfg.demo_weight, cfg.demo_margin)
+    stored = TRANSITION_KEYS if follow is None else (*TRANSITION_KEYS, ORACLE_GOAL_KEY)
+    margin = (ORACLE_GOAL_KEY, cfg.demo_weight, cfg.demo_margin)
+    demo = None if follow is None else margin
+
+    def learn(source: TensorDictPrioritizedReplayBuffer, labels) -> dict:
+        figures = learn_step(
+            source, loss, optimizer, cfg.max_grad_norm, labels, observation_key=GOAL_FEATURES_KEY
+        )
+        updater.step()
+        return figures
+
     checkpoints = run_dir / "checkpoints"
     checkpoints.mkdir(parents=True, exist_ok=True)
     config = OmegaConf.to_container(cfg, resolve=True)
@@ -174,6 +211,9 @@ def train_goal(cfg: DictConfig, run_dir: Path) -> dict:
     ):
         writer = csv.DictWriter(log, fieldnames=LOG_FIELDS, extrasaction="ignore")
         writer.writeheader()
+        for _ in trange(cfg.demo_pretrain_updates if demos is not None else 0, desc="pretrain"):
+            figures = learn(demos, margin)
+            updates += 1
         for data in collector:
             flat = data.reshape(-1)
             transitions = chain(data.select(*stored))
@@ -192,17 +232,10 @@ def train_goal(cfg: DictConfig, run_dir: Path) -> dict:
             }
             if decisions >= cfg.init_random_decisions:
                 for _ in range(cfg.updates_per_batch):
-                    figures.update(
-                        learn_step(
-                            buffer,
-                            loss,
-                            optimizer,
-                            cfg.max_grad_norm,
-                            demo,
-                            observation_key=GOAL_FEATURES_KEY,
-                        )
-                    )
-                    updater.step()
+                    figures.update(learn(buffer, demo))
+                    updates += 1
+                for _ in range(cfg.demo_updates_per_batch if demos is not None else 0):
+                    figures.update(learn(demos, margin))
                     updates += 1
             collector.update_policy_weights_()
             figures.update(updates=updates, seconds=time.perf_counter() - start)
