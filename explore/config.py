@@ -686,8 +686,9 @@ def goal_train_config_problems(cfg: DictConfig) -> list[str]:
 
 
 def _goal_demo_problems(cfg: DictConfig) -> list[str]:
-    """The lookahead oracle's settings: ``demo_file`` exists, with ``demo_weight`` > 0, and the
-    lookahead does not drive (its labels are recorded, not made online)."""
+    """The lookahead oracle's settings: ``demo_file`` exists, with ``demo_weight`` > 0, the
+    lookahead does not drive (its labels are recorded, not made online) and the network reads
+    no map image (the demonstrations hold none)."""
     if cfg.demo_source != "lookahead":
         if cfg.demo_file is not None:
             return [f"demo_file={cfg.demo_file!r} needs demo_source=lookahead"]
@@ -704,6 +705,11 @@ def _goal_demo_problems(cfg: DictConfig) -> list[str]:
         problems.append(
             f"demo_decisions={cfg.demo_decisions} needs demo_source=true_gain: the lookahead's "
             "choices are recorded, it cannot drive the collection"
+        )
+    if cfg.model.context_size:
+        problems.append(
+            f"model.context_size={cfg.model.context_size} needs demo_source=true_gain: the "
+            "lookahead's demonstrations hold no map image"
         )
     return problems
 

@@ -100,12 +100,15 @@ def test_goal_training_learns_from_the_lookahead_demonstrations(lookahead, tmp_p
     assert figures["demo_margin_loss"] >= 0
 
 
-def test_the_lookahead_oracle_needs_its_file_and_cannot_drive(tmp_path) -> None:
+def test_the_lookahead_oracle_needs_its_file_cannot_drive_and_holds_no_map_image(tmp_path) -> None:
     cfg = short_run(
-        "demo_source=lookahead", f"demo_file={tmp_path / 'none.pt'}", "demo_decisions=8"
+        "demo_source=lookahead",
+        f"demo_file={tmp_path / 'none.pt'}",
+        "demo_decisions=8",
+        "model.context_size=16",
     )
     problems = "\n".join(goal_train_config_problems(cfg))
-    for name in ("is no file", "demo_weight > 0", "demo_decisions=8"):
+    for name in ("is no file", "demo_weight > 0", "demo_decisions=8", "hold no map image"):
         assert name in problems
     cfg = short_run(f"demo_file={tmp_path / 'none.pt'}")
     assert "needs demo_source=lookahead" in "\n".join(goal_train_config_problems(cfg))

@@ -18,6 +18,7 @@ from explore.contract import FREE, OCCUPIED, UNKNOWN
 from explore.envs import GoalEnvSettings, GoalExplorerEnv, GridExplorerEnv
 from explore.maps import MapSet, procedural_mapset
 from explore.sim.params import SimParams
+from explore.transforms.global_map import LAYERS, GlobalMapTransform
 
 PARAMS = SimParams(coverage_threshold=None)
 PATH, GAIN, SIZE, SPREAD, FORWARD_M, LEFT_M, NEAREST_POSE = range(7)
@@ -304,9 +305,14 @@ def test_rows_split_among_threads_decide_and_move_alike(request, maps: MapSet) -
 
 # ----------------------------------------------------------------------------- TorchRL
 @pytest.mark.parametrize("batch", [1, 3])
-def test_check_env_specs_passes(maps: MapSet, batch: int) -> None:
+@pytest.mark.parametrize("map_image", [None, 16])
+def test_check_env_specs_passes(maps: MapSet, batch: int, map_image: int | None) -> None:
     base = GridExplorerEnv(maps, batch_size=batch, params=PARAMS, seed=0)
-    check_env_specs(GoalExplorerEnv(base, GoalEnvSettings(budget_steps=30)))
+    image = None if map_image is None else GlobalMapTransform(encoding="layers", size=map_image)
+    env = GoalExplorerEnv(base, GoalEnvSettings(budget_steps=30), map_image=image)
+    check_env_specs(env)
+    if image is not None:
+        assert env.reset()["global_map"].shape == (batch, len(LAYERS), map_image, map_image)
 
 
 def test_a_partial_reset_restarts_only_the_flagged_rows(maps: MapSet) -> None:

@@ -19,14 +19,25 @@ from explore.agents.goal_policy import (
 from explore.agents.goal_qnet import GoalQNetSettings, GoalQNetwork
 from explore.baselines.goal_driver import GoalDriverSettings
 from explore.baselines.goal_rows import FEATURES
+from explore.baselines.motion_planners import (
+    NearestFrontierPlanner,
+    PredictedNearestFrontierSettings,
+)
 from explore.config import goal_train_config_problems
-from explore.contract import FOLLOW_PLANNER_KEY, GOAL_FEATURES_KEY, GOAL_MASK_KEY
+from explore.contract import (
+    FOLLOW_PLANNER_KEY,
+    GLOBAL_MAP_KEY,
+    GOAL_FEATURES_KEY,
+    GOAL_MASK_KEY,
+)
 from explore.envs import GoalEnvSettings, GoalExplorerEnv, GridExplorerEnv
 from explore.evaluation.lineup import lineup_problems
 from explore.evaluation.protocol import run_episodes
 from explore.maps import procedural_mapset
+from explore.prediction.free_prior import decision_free_prior, with_predicted_prior
 from explore.sim.params import SimParams
 from explore.training.goal import make_goal_learner, train_goal
+from explore.transforms.global_map import LAYERS
 
 PARAMS = SimParams(coverage_threshold=None)
 K = 8
@@ -90,6 +101,23 @@ def test_a_chooser_that_follows_the_planner_lists_only_its_cluster_and_moves_the
     assert (listed <= 1).all() and (listed == 1).any()
 
 
+def test_with_the_predictors_prior_candidate_0_moves_as_predicted_nearest_frontier():
+    maps = procedural_mapset(3, seed=5)
+    settings = GoalDriverSettings(max_candidates=K, reads_free_prior=True, min_expected_gain_m2=1.0)
+    policy = GoalPolicy(Nearest(), PARAMS, settings, free_prior=decision_free_prior(settings))
+    planner = with_predicted_prior(
+        NearestFrontierPlanner(PARAMS, PredictedNearestFrontierSettings(prior_every_k_steps=1))
+    )
+    coverage = [
+        run_episodes(chooser, GridExplorerEnv(maps, 3, PARAMS, seed=0), torch.arange(3), 0, 120)
+        for chooser in (policy, planner)
+    ]
+    assert torch.equal(coverage[0].coverage, coverage[1].coverage)
+    without = GoalPolicy(Nearest(), PARAMS, GoalDriverSettings(max_candidates=K))
+    alone = run_episodes(without, GridExplorerEnv(maps, 3, PARAMS, seed=0), torch.arange(3), 0, 120)
+    assert not torch.equal(alone.coverage, coverage[0].coverage)  # the prior changes the moves
+
+
 def test_a_saved_goal_policy_loads_back_and_is_evaluated_as_any_policy(tmp_path):
     torch.manual_seed(0)
     net = GoalQNetwork(len(FEATURES), GoalQNetSettings(hidden=16))
@@ -120,6 +148,57 @@ def test_a_file_that_is_not_a_goal_policy_or_does_not_fit_is_refused(tmp_path):
     save_goal_policy(path, GoalQNetwork(len(FEATURES) - 1), {"goal": {}}, {})
     with pytest.raises(ValueError, match="goal features"):
         load_goal_policy(path, PARAMS)
+
+
+def test_a_network_that_reads_the_map_image_scores_by_it_and_refuses_to_go_without():
+    torch.manual_seed(0)
+    net = GoalQNetwork(len(FEATURES), GoalQNetSettings(hidden=16, context_size=16))
+    features, mask = torch.rand(2, K, len(FEATURES)), torch.ones(2, K, dtype=torch.bool)
+    image = torch.randint(0, 3, (2, len(LAYERS), 16, 16), dtype=torch.uint8)
+    values = net(features, mask, image)
+    assert not torch.allclose(values, net(features, mask, torch.zeros_like(image)))
+    order = torch.randperm(K)  # the candidates are still scored alike in any order
+    assert torch.allclose(net(features[:, order], mask, image), values[:, order])
+    with pytest.raises(ValueError, match="pass global_map"):
+        net(features, mask)
+
+
+class Recorder(TensorDictModuleBase):
+    """A chooser that records the map image and the values of the chooser it wraps."""
+
+    def __init__(self, chooser):
+        super().__init__()
+        self.chooser, self.seen = chooser, []
+        self.in_keys, self.out_keys = chooser.in_keys, ["action"]
+
+    def forward(self, tensordict):
+        out = self.chooser(tensordict)
+        self.seen.append(out.select(GLOBAL_MAP_KEY, "action_value", "action").clone())
+        return out
+
+
+def test_training_with_the_map_image_and_the_prior_saves_a_policy_that_reads_both(tmp_path):
+    cfg = short_run(
+        "total_decisions=64",
+        "init_random_decisions=16",
+        "buffer.batch_size=8",
+        "checkpoint_every=64",
+        "model.context_size=16",
+        "goal.reads_free_prior=true",
+        "goal.min_expected_gain_m2=1.0",
+    )
+    figures = train_goal(cfg, tmp_path)  # the loss reads the stored images: it fails without
+    assert figures["updates"] == 4 * (1 + (64 - 16) // 16)
+    policy = load_goal_policy(tmp_path / "checkpoints" / "last.pt", PARAMS)
+    assert policy.free_prior is not None
+    policy.chooser = recorder = Recorder(policy.chooser)
+    maps = procedural_mapset(2, seed=1)
+    run_episodes(policy, GridExplorerEnv(maps, 2, PARAMS, seed=0), torch.arange(2), 0, 60)
+    first, last = recorder.seen[0], recorder.seen[-1]
+    assert first[GLOBAL_MAP_KEY].shape == (2, len(LAYERS), 16, 16)
+    free = LAYERS.index("free")
+    assert (last[GLOBAL_MAP_KEY][:, free].sum() > first[GLOBAL_MAP_KEY][:, free].sum()).item()
+    assert (first[GLOBAL_MAP_KEY][:, LAYERS.index("robot")].amax((1, 2)) == 2).all()
 
 
 def test_the_td_target_discounts_the_next_value_by_gamma_to_the_decisions_steps():
@@ -209,11 +288,13 @@ def test_an_impossible_goal_training_setting_is_refused_by_its_name():
         "buffer.capacity=8",
         "total_decisions=4",
         "demo_decisions=10",
+        "model.context_size=4",
     ]
     with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
         cfg = compose(config_name="train_goal", overrides=overrides)
     problems = "\n".join(goal_train_config_problems(cfg))
-    for name in ("lr=-1.0", "max_candidates", "buffer.capacity=8", "total_decisions=4", "demo_"):
+    names = ("lr=-1.0", "max_candidates", "buffer.capacity=8", "total_decisions=4", "demo_")
+    for name in (*names, "context_size"):
         assert name in problems
     with initialize_config_dir(config_dir=str(configs), version_base="1.3"):
         cfg = compose(config_name="train_goal")

@@ -24,7 +24,7 @@ from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torchrl.data import Categorical
 from torchrl.modules import QValueActor
 
-from explore.agents.goal_qnet import GoalQNetSettings, GoalQNetwork
+from explore.agents.goal_qnet import GoalQNetSettings, GoalQNetwork, context_transform
 from explore.baselines.goal_driver import GoalDriver, GoalDriverSettings
 from explore.baselines.goal_rows import FEATURES
 from explore.contract import (
@@ -33,6 +33,8 @@ from explore.contract import (
     COLLIDED_KEY,
     EPISODE_STEPS_KEY,
     FOLLOW_PLANNER_KEY,
+    FREE_PRIOR_KEY,
+    GLOBAL_MAP_KEY,
     GOAL_CELLS_KEY,
     GOAL_FEATURES_KEY,
     GOAL_MASK_KEY,
@@ -40,6 +42,7 @@ from explore.contract import (
     POSE_KEY,
     TURN_LEFT,
 )
+from explore.prediction.free_prior import decision_free_prior
 from explore.sim.params import SimParams
 
 NEAREST_POSE = FEATURES.index("nearest_pose")
@@ -51,11 +54,13 @@ GOAL_POLICY_KIND = "goal_dqn"
 
 
 def goal_actor(net: GoalQNetwork, max_candidates: int) -> QValueActor:
-    """The greedy Q-value actor over ``net``: ``goal_features``, ``goal_mask`` ->
-    ``action_value [*B, K]``, ``action [*B]``, never a goal that ``action_mask`` rules out."""
-    module = TensorDictModule(
-        net, in_keys=[GOAL_FEATURES_KEY, GOAL_MASK_KEY], out_keys=["action_value"]
-    )
+    """The greedy Q-value actor over ``net``: ``goal_features``, ``goal_mask`` (and
+    ``global_map`` for a network that reads the map image) -> ``action_value [*B, K]``,
+    ``action [*B]``, never a goal that ``action_mask`` rules out."""
+    in_keys = [GOAL_FEATURES_KEY, GOAL_MASK_KEY]
+    if net.context is not None:
+        in_keys.append(GLOBAL_MAP_KEY)
+    module = TensorDictModule(net, in_keys=in_keys, out_keys=["action_value"])
     return QValueActor(
         module,
         in_keys=["action_value"],
@@ -80,6 +85,14 @@ class GoalPolicy(TensorDictModuleBase):
         chooser: ``goal_features``, ``goal_mask``, ``action_mask`` -> ``action`` (an index).
         params: the env's simulator parameters.
         settings: the driver's (:class:`GoalDriverSettings`; None: the defaults).
+        context: a transform that adds the map image the chooser reads (``global_map``, from
+            ``belief`` and ``pose``: :func:`~explore.agents.goal_qnet.context_transform`);
+            None: the chooser reads none.
+        free_prior: a module ``belief`` -> ``free_prior [B, H, W]`` float32 run at each
+            decision, whose probability of free the driver counts (``gain_m2``, and the
+            clusters left out under ``min_expected_gain_m2``), as
+            :class:`~explore.envs.goal_env.GoalExplorerEnv` does with the same module
+            (:func:`~explore.prediction.free_prior.decision_free_prior`); None: none.
     """
 
     def __init__(
@@ -87,11 +100,14 @@ class GoalPolicy(TensorDictModuleBase):
         chooser: TensorDictModuleBase,
         params: SimParams,
         settings: GoalDriverSettings | None = None,
+        context: TensorDictModuleBase | None = None,
+        free_prior: TensorDictModuleBase | None = None,
     ) -> None:
         super().__init__()
         self.in_keys = [BELIEF_KEY, POSE_KEY, COLLIDED_KEY]
         self.out_keys = ["action"]
         self.chooser = chooser
+        self.context, self.free_prior = context, free_prior
         self.driver = GoalDriver(params, settings)
         self.decisions = torch.zeros(len(DEPARTURE_PHASES), dtype=torch.int64)
         """``[P]`` goals chosen since the last :meth:`reset` of every row, by the episode
@@ -116,13 +132,21 @@ class GoalPolicy(TensorDictModuleBase):
 
     def _choose(self, belief: torch.Tensor, pose: torch.Tensor, rows: torch.Tensor) -> None:
         """List the candidates of ``rows`` ``[B]`` bool, let the chooser pick, give the goals.
-        The chooser sees the whole batch (``belief``, ``goal_cells``, ``episode_steps`` and the
-        candidates; none listed outside ``rows``); only the choices of ``rows`` are taken."""
+        The chooser sees the whole batch (``belief``, ``pose``, ``goal_cells``,
+        ``episode_steps``, the candidates, none listed outside ``rows``, and the ``context``
+        image); only the choices of ``rows`` are taken."""
         index = rows.nonzero().reshape(-1)
-        features, goal_mask = self.driver.candidates(belief, pose, index, planner_only=self._follow)
+        prior = None
+        if self.free_prior is not None:
+            known = TensorDict({BELIEF_KEY: belief}, batch_size=[rows.shape[0]])
+            prior = self.free_prior(known).get(FREE_PRIOR_KEY)
+        features, goal_mask = self.driver.candidates(
+            belief, pose, index, free_prior=prior, planner_only=self._follow
+        )
         inputs = TensorDict(
             {
                 BELIEF_KEY: belief,
+                POSE_KEY: pose,
                 GOAL_FEATURES_KEY: features,
                 GOAL_MASK_KEY: goal_mask,
                 GOAL_CELLS_KEY: torch.where(goal_mask, self.driver.goal_cells, -1),
@@ -131,6 +155,8 @@ class GoalPolicy(TensorDictModuleBase):
             },
             batch_size=[rows.shape[0]],
         )
+        if self.context is not None:
+            inputs = self.context(inputs)
         chosen = self.chooser(inputs)
         choice = chosen.get("action").reshape(-1).to(torch.int64).cpu()
         if FOLLOW_PLANNER_KEY in chosen.keys():
@@ -198,7 +224,8 @@ def load_goal_policy(path: str | Path, params: SimParams) -> GoalPolicy:
     with ``params``.
 
     Raises:
-        ValueError: the file is not a goal policy, or its network does not fit its features.
+        ValueError: the file is not a goal policy, its network settings are not this version's,
+            or its network does not fit its features.
     """
     saved = torch.load(path, map_location="cpu", weights_only=True)
     if not isinstance(saved, dict) or saved.get("kind") != GOAL_POLICY_KIND:
@@ -208,8 +235,16 @@ def load_goal_policy(path: str | Path, params: SimParams) -> GoalPolicy:
             f"{path}: its network reads {saved['num_features']} goal features, the driver "
             f"lists {len(FEATURES)}"
         )
-    net = GoalQNetwork(saved["num_features"], GoalQNetSettings(**saved["model"]))
+    try:
+        model = GoalQNetSettings(**saved["model"])
+    except TypeError as error:
+        raise ValueError(
+            f"{path}: its network settings {sorted(saved['model'])} are not those of this "
+            f"version's GoalQNetSettings ({error})"
+        ) from None
+    net = GoalQNetwork(saved["num_features"], model)
     net.load_state_dict(saved["state_dict"])
     settings = GoalDriverSettings(**saved["config"]["goal"])
     actor = goal_actor(net.eval(), settings.max_candidates)
-    return GoalPolicy(actor, params, settings)
+    context, prior = context_transform(net.settings), decision_free_prior(settings)
+    return GoalPolicy(actor, params, settings, context, prior)

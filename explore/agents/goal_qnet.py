@@ -2,14 +2,17 @@
 
 :class:`GoalQNetwork` scores each of ``K`` candidates with one shared head from the candidate's
 own features, the mean of every listed candidate's (what the others offer) and, optionally, an
-image of the whole map: ``Q [*B, K]``. The candidates are scored alike whatever their number
-or order, so ``K`` can vary from map to map and from step to step.
+image of the whole map (``global_map``, :func:`context_transform`): ``Q [*B, K]``. The
+candidates are scored alike whatever their number or order, so ``K`` can vary from map to map
+and from step to step.
 """
 
 from dataclasses import dataclass
 
 import torch
 from torch import nn
+
+from explore.transforms.global_map import LAYERS, GlobalMapTransform
 
 GOAL_FEATURE_SCALE = (10.0, 10.0, 5.0, 10.0, 10.0, 10.0, 1.0)
 """What each goal feature is divided by before the network (m, m^2, m, m, m, m, 1: path, gain,
@@ -23,16 +26,33 @@ class GoalQNetSettings:
 
     hidden: int = 128
     """width of the candidate embedding and of the head"""
-    context_channels: int = 0
-    """channels of the map image the network also reads (``global_map``); 0: none"""
+    context_size: int = 0
+    """side in pixels of the image of the whole map the network also reads (``global_map``,
+    :func:`context_transform`); 0: none"""
 
     def __post_init__(self) -> None:
         if self.hidden < 1:
             raise ValueError(f"GoalQNetSettings.hidden must be >= 1, got {self.hidden}")
-        if self.context_channels < 0:
+        if self.context_size != 0 and self.context_size < 8:
             raise ValueError(
-                f"GoalQNetSettings.context_channels must be >= 0, got {self.context_channels}"
+                f"GoalQNetSettings.context_size must be 0 (no map image) or >= 8 pixels, got "
+                f"{self.context_size}"
             )
+
+
+CONTEXT_SCALE = 2.0
+"""What the map image is divided by before the network: the largest value of the ``layers``
+encoding (the robot's pixel)."""
+
+
+def context_transform(settings: GoalQNetSettings) -> GlobalMapTransform | None:
+    """The transform that writes the map image a network of ``settings`` reads: ``global_map
+    [*B, 4, S, S]`` uint8, ``S = context_size``, the ``layers`` encoding of
+    :class:`~explore.transforms.GlobalMapTransform` (obstacle, frontier, robot, known free),
+    the whole map recomputed at each call (None: the network reads no image)."""
+    if not settings.context_size:
+        return None
+    return GlobalMapTransform(encoding="layers", size=settings.context_size)
 
 
 def _mlp(inputs: int, hidden: int, outputs: int) -> nn.Sequential:
@@ -42,7 +62,7 @@ def _mlp(inputs: int, hidden: int, outputs: int) -> nn.Sequential:
 
 
 class GoalQNetwork(nn.Module):
-    """``(goal_features [*B, K, F] float32, goal_mask [*B, K] bool[, context [*B, C, H, W]
+    """``(goal_features [*B, K, F] float32, goal_mask [*B, K] bool[, global_map [*B, 4, S, S]
     uint8]) -> Q [*B, K] float32`` (module docstring).
 
     Args:
@@ -73,9 +93,9 @@ class GoalQNetwork(nn.Module):
         self.embed = _mlp(num_features, hidden, hidden)
         parts = 2
         self.context = None
-        if self.settings.context_channels:
+        if self.settings.context_size:
             self.context = nn.Sequential(
-                nn.Conv2d(self.settings.context_channels, 16, 5, stride=2, padding=2),
+                nn.Conv2d(len(LAYERS), 16, 5, stride=2, padding=2),
                 nn.ReLU(),
                 nn.Conv2d(16, 32, 5, stride=2, padding=2),
                 nn.ReLU(),
@@ -100,9 +120,9 @@ class GoalQNetwork(nn.Module):
         parts = [x, pooled.unsqueeze(-2).expand_as(x)]
         if self.context is not None:
             if context is None:
-                raise ValueError("this GoalQNetwork reads a context image: pass context")
+                raise ValueError("this GoalQNetwork reads a map image: pass global_map")
             batch = context.shape[:-3]
-            image = context.reshape(-1, *context.shape[-3:]).to(x.dtype)
+            image = context.reshape(-1, *context.shape[-3:]).to(x.dtype) / CONTEXT_SCALE
             code = self.context(image).reshape(*batch, -1)
             parts.append(code.unsqueeze(-2).expand_as(x))
         return self.head(torch.cat(parts, -1)).squeeze(-1)

@@ -21,7 +21,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
+from torchrl.envs import EnvBase, Transform
 
 from explore.baselines.goal_driver import GoalDriver, GoalDriverSettings
 from explore.baselines.settings_checks import check_at_least, check_within
@@ -90,6 +90,11 @@ class GoalExplorerEnv(EnvBase):
             decision, whose prior the ``gain_m2`` feature counts over unknown cells (e.g.
             :class:`~explore.prediction.free_prior.FreePriorModule`); None: each unknown cell
             counts 1.
+        map_image: a transform that adds an image of the map to every output, from its
+            ``belief`` and ``pose`` (e.g. :class:`~explore.transforms.GlobalMapTransform`,
+            as :func:`~explore.agents.goal_qnet.context_transform` makes it), with its spec;
+            None: none. Inside the env rather than composed over it, so that random goals
+            keep drawing from the action mask.
 
     Observations: ``goal_features [B, K, F]`` float32, ``goal_mask [B, K]`` bool (True exactly
     where a candidate is listed), ``goal_cells [B, K]`` int64 (each candidate's cell nearest to
@@ -110,6 +115,7 @@ class GoalExplorerEnv(EnvBase):
         base: GridExplorerEnv,
         settings: GoalEnvSettings | None = None,
         free_prior: TensorDictModuleBase | None = None,
+        map_image: Transform | None = None,
     ) -> None:
         settings = GoalEnvSettings() if settings is None else settings
         if base.device.type != "cpu":
@@ -117,7 +123,7 @@ class GoalExplorerEnv(EnvBase):
         super().__init__(batch_size=base.batch_size, device=base.device)
         self.base, self.settings = base, settings
         self.driver = GoalDriver(base.params, settings)
-        self.free_prior = free_prior
+        self.free_prior, self.map_image = free_prior, map_image
         num, k = base.batch_size[0], settings.max_candidates
         self._features = torch.zeros(num, k, GoalDriver.num_features)
         self._goal_mask = torch.zeros(num, k, dtype=torch.bool)
@@ -143,6 +149,8 @@ class GoalExplorerEnv(EnvBase):
             },
             shape=(num,),
         )
+        if self.map_image is not None:
+            self.observation_spec = self.map_image.transform_observation_spec(self.observation_spec)
         self.action_spec = Categorical(k, (num,), dtype=torch.int64)
         self.reward_spec = Unbounded((num, 1), dtype=torch.float32)
         self.done_spec = self.base.done_spec.clone()
@@ -237,4 +245,5 @@ class GoalExplorerEnv(EnvBase):
         }
         if reward is not None:
             out["reward"] = reward[:, None]
-        return TensorDict(out, batch_size=(num,), device=self.device)
+        out = TensorDict(out, batch_size=(num,), device=self.device)
+        return out if self.map_image is None else self.map_image(out)

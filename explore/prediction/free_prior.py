@@ -12,7 +12,8 @@ unknown cells, so a stale prediction only ages where the map has not been seen y
 :class:`WithFreePrior` is a planner with its prior in front: one policy for
 :func:`~explore.evaluation.protocol.run_episodes` (``reset`` reaches both);
 :func:`with_predicted_prior` puts the shipped predictor in front of a planner that reads it
-(the ``predicted_*`` baselines, as ``eval.py`` runs them).
+(the ``predicted_*`` baselines, as ``eval.py`` runs them); :func:`decision_free_prior` makes the
+prior of a goal driver that reads it, predicted afresh at every decision.
 """
 
 import torch
@@ -124,3 +125,16 @@ def with_predicted_prior(
     predictor = load_predictor(SHIPPED_WEIGHTS) if predictor is None else predictor
     every = planner.settings.prior_every_k_steps
     return WithFreePrior(FreePriorModule(predictor, every), planner)
+
+
+def decision_free_prior(
+    settings: object, predictor: MapPredictor | None = None
+) -> FreePriorModule | None:
+    """The prior of a goal driver whose ``settings`` read it (``reads_free_prior``): a
+    :class:`FreePriorModule` of ``predictor`` (None: the shipped one) that predicts every row at
+    every call, which the goal env and :class:`~explore.agents.goal_policy.GoalPolicy` make
+    once per decision; None for settings that do not read it."""
+    if not getattr(settings, "reads_free_prior", False):
+        return None
+    predictor = load_predictor(SHIPPED_WEIGHTS) if predictor is None else predictor
+    return FreePriorModule(predictor, every_k_steps=1)

@@ -41,19 +41,21 @@ from tqdm import tqdm, trange
 
 from explore.agents.dqn import learn_step
 from explore.agents.goal_policy import goal_actor, save_goal_policy
-from explore.agents.goal_qnet import GoalQNetSettings, GoalQNetwork
+from explore.agents.goal_qnet import GoalQNetSettings, GoalQNetwork, context_transform
 from explore.baselines.goal_driver import GoalDriverSettings
 from explore.baselines.goal_rows import FEATURES
 from explore.config import TEST_SPLIT  # registers goal_train_schema and the resolvers
 from explore.contract import (
     ACTION_MASK_KEY,
     DECISION_STEPS_KEY,
+    GLOBAL_MAP_KEY,
     GOAL_FEATURES_KEY,
 )
 from explore.envs import GoalEnvSettings, GoalExplorerEnv, GridExplorerEnv
 from explore.envs.goal_env import TRANSITION_KEYS
 from explore.maps.houseexpo import read_ids
 from explore.pipeline import make_maps, sim_params
+from explore.prediction.free_prior import decision_free_prior
 from explore.threads import use_threads
 from explore.training.goal_demos import load_demos
 from explore.training.goal_oracle import ORACLE_GOAL_KEY, FollowOracle, TrueGainOracle
@@ -79,13 +81,18 @@ LOG_FIELDS = (
 
 def make_goal_env(cfg: DictConfig) -> GoalExplorerEnv:
     """The goal env over ``cfg.num_envs`` rows of the training maps of ``cfg.env`` (the
-    held-out ``eval_id_file`` left out), never ending an episode before its 200 steps."""
+    held-out ``eval_id_file`` left out), never ending an episode before its 200 steps; with
+    ``model.context_size``, its outputs hold the map image the network reads
+    (:func:`~explore.agents.goal_qnet.context_transform`); with ``goal.reads_free_prior``, its
+    driver counts the shipped map predictor's prior, predicted at every decision."""
     params = sim_params(cfg.env)
     base = GridExplorerEnv(
         make_maps(cfg.env), batch_size=cfg.num_envs, params=params, seed=cfg.seed
     )
     settings = GoalEnvSettings(**OmegaConf.to_container(cfg.goal), gamma=cfg.gamma)
-    return GoalExplorerEnv(base, settings)
+    image = context_transform(GoalQNetSettings(**OmegaConf.to_container(cfg.model)))
+    prior = decision_free_prior(settings)
+    return GoalExplorerEnv(base, settings, free_prior=prior, map_image=image)
 
 
 class GoalLearner(NamedTuple):
@@ -188,7 +195,11 @@ def train_goal(cfg: DictConfig, run_dir: Path) -> dict:
         init_random_frames=cfg.init_random_decisions if follow is None else 0,
         auto_register_policy_transforms=False,
     )
-    stored = TRANSITION_KEYS if follow is None else (*TRANSITION_KEYS, ORACLE_GOAL_KEY)
+    stored = list(TRANSITION_KEYS)
+    if follow is not None:
+        stored.append(ORACLE_GOAL_KEY)
+    if net.context is not None:
+        stored += [GLOBAL_MAP_KEY, ("next", GLOBAL_MAP_KEY)]
     margin = (ORACLE_GOAL_KEY, cfg.demo_weight, cfg.demo_margin)
     demo = None if follow is None else margin
 
