@@ -266,6 +266,15 @@ def test_a_short_training_run_writes_its_policies_and_its_log(tmp_path):
     assert rows[-1]["demo_margin_loss"] == ""  # no oracle
 
 
+def test_two_runs_with_the_same_seed_learn_the_same_network(tmp_path):
+    cfg = short_run("total_decisions=64", "init_random_decisions=16", "buffer.batch_size=8")
+    nets = []
+    for run in ("a", "b"):
+        train_goal(cfg, tmp_path / run)
+        nets.append(torch.load(tmp_path / run / "checkpoints" / "last.pt")["state_dict"])
+    assert all(torch.equal(nets[0][key], nets[1][key]) for key in nets[0])
+
+
 def test_learning_from_the_oracle_with_n_step_returns_logs_its_margin_loss(tmp_path):
     cfg = short_run(
         "total_decisions=64",

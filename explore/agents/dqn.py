@@ -10,6 +10,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import fields
 
+import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict.nn import TensorDictModule, TensorDictSequential
@@ -212,6 +213,13 @@ def online_action_values(
         yield caught
     finally:
         handle.remove()
+
+
+def seed_learning(seed: int) -> None:
+    """Seed what a training run draws from: torch's generator (initial weights, epsilon-greedy)
+    and numpy's global one, from which TorchRL's prioritized sampler draws its batches."""
+    torch.manual_seed(seed)
+    np.random.seed(seed)  # noqa: NPY002 -- the sampler reads the legacy global generator
 
 
 def learn_step(

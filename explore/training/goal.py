@@ -39,7 +39,7 @@ from torchrl.modules import EGreedyModule
 from torchrl.objectives import DQNLoss, HardUpdate
 from tqdm import tqdm, trange
 
-from explore.agents.dqn import learn_step
+from explore.agents.dqn import learn_step, seed_learning
 from explore.agents.goal_policy import goal_actor, save_goal_policy
 from explore.agents.goal_qnet import GoalQNetSettings, GoalQNetwork, context_transform
 from explore.baselines.goal_driver import GoalDriverSettings
@@ -181,7 +181,7 @@ def lookahead_demos(cfg: DictConfig) -> TensorDictPrioritizedReplayBuffer | None
 def train_goal(cfg: DictConfig, run_dir: Path) -> dict:
     """Run the training of the module docstring into ``run_dir``; returns the last figures."""
     use_threads(cfg.threads)
-    torch.manual_seed(cfg.seed)
+    seed_learning(cfg.seed)
     env = make_goal_env(cfg)
     net, explorer, greedy, follow, loss, updater, buffer, demos, optimizer = make_goal_learner(
         cfg, env

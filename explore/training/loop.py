@@ -12,7 +12,6 @@ import time
 from functools import partial
 from pathlib import Path
 
-import torch
 from omegaconf import DictConfig
 from tensordict import TensorDictBase
 from torchrl.record.loggers import get_logger
@@ -23,6 +22,7 @@ from explore.agents.dqn import (
     learning_rate,
     linear_schedule,
     make_collector,
+    seed_learning,
     set_learning_rate,
 )
 from explore.contract import COVERAGE_KEY, EPISODE_REWARD_KEY, PLANNER_ACTION_KEY
@@ -124,7 +124,7 @@ def train(cfg: DictConfig, run_dir: Path) -> dict:
     current batch with ``last.pt`` written (:class:`StopRequest`); the returned figures then
     hold ``stopped_by`` (the signal's exit code).
     """
-    torch.manual_seed(cfg.seed)
+    seed_learning(cfg.seed)
     logger.info("run directory %s", run_dir)
     use_threads(cfg.threads)
     eval_env = make_eval_env(cfg)
