@@ -113,6 +113,24 @@ def test_a_reset_row_is_predicted_at_its_next_step():
     assert not torch.allclose(out[FREE_PRIOR_KEY][1], fresh[1])
 
 
+def test_without_a_period_only_the_flagged_rows_are_predicted_however_many_steps_pass():
+    torch.manual_seed(0)
+    predictor = MapPredictor().eval()
+    module = FreePriorModule(predictor, every_k_steps=None)
+    belief = walled_room(2)
+    first = module(TensorDict({"belief": belief.clone()}, batch_size=[2]))[FREE_PRIOR_KEY]
+    belief[:, 0:16] = FREE
+    for _ in range(20):
+        out = module(TensorDict({"belief": belief.clone()}, batch_size=[2]))[FREE_PRIOR_KEY]
+    unknown = belief == UNKNOWN
+    assert torch.equal(out[unknown], first[unknown])  # never predicted again unflagged
+    is_init = torch.tensor([[False], [True]])
+    out = module(TensorDict({"belief": belief.clone(), "is_init": is_init}, batch_size=[2]))
+    fresh = predict_free(predictor, belief)
+    assert torch.allclose(out[FREE_PRIOR_KEY][1], fresh[1])
+    assert not torch.allclose(out[FREE_PRIOR_KEY][0], fresh[0])
+
+
 def test_with_free_prior_is_one_policy_that_resets_both():
     planner = PLANNERS.build("info_gain_frontier", PARAMS, reads_free_prior=True)
     policy = WithFreePrior(FreePriorModule(MapPredictor(), every_k_steps=5), planner)

@@ -88,8 +88,9 @@ class GoalPolicy(TensorDictModuleBase):
         context: a transform that adds the map image the chooser reads (``global_map``, from
             ``belief`` and ``pose``: :func:`~explore.agents.goal_qnet.context_transform`);
             None: the chooser reads none.
-        free_prior: a module ``belief`` -> ``free_prior [B, H, W]`` float32 run at each
-            decision, whose probability of free the driver counts (``gain_m2``, and the
+        free_prior: a module ``belief``, ``is_init [B, 1]`` (True for the rows deciding) ->
+            ``free_prior [B, H, W]`` float32 run at each decision, whose probability of free
+            the driver counts (``gain_m2``, and the
             clusters left out under ``min_expected_gain_m2``), as
             :class:`~explore.envs.goal_env.GoalExplorerEnv` does with the same module
             (:func:`~explore.prediction.free_prior.decision_free_prior`); None: none.
@@ -114,7 +115,8 @@ class GoalPolicy(TensorDictModuleBase):
         phase (:data:`DEPARTURE_PHASES`) of the env step they were chosen at"""
         self.departures = torch.zeros(len(DEPARTURE_PHASES), dtype=torch.int64)
         """``[P]`` of those, the choices of another cluster than the nearest viewing pose's
-        (``nearest_frontier``'s, candidate 0 when it is flagged)"""
+        (``nearest_frontier``'s, or ``predicted_nearest_frontier``'s with the predictor's
+        prior: candidate 0 when it is flagged)"""
         self._steps: torch.Tensor | None = None  # [B] env steps of each row's episode so far
         self._follow: torch.Tensor | None = None  # [B] rows whose next choice is candidate 0
 
@@ -138,8 +140,10 @@ class GoalPolicy(TensorDictModuleBase):
         index = rows.nonzero().reshape(-1)
         prior = None
         if self.free_prior is not None:
-            known = TensorDict({BELIEF_KEY: belief}, batch_size=[rows.shape[0]])
-            prior = self.free_prior(known).get(FREE_PRIOR_KEY)
+            deciding = TensorDict(
+                {BELIEF_KEY: belief, IS_INIT_KEY: rows[:, None]}, batch_size=[rows.shape[0]]
+            )
+            prior = self.free_prior(deciding).get(FREE_PRIOR_KEY)
         features, goal_mask = self.driver.candidates(
             belief, pose, index, free_prior=prior, planner_only=self._follow
         )

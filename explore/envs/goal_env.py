@@ -85,11 +85,12 @@ class GoalExplorerEnv(EnvBase):
     Args:
         base: the env the robots move in (on the CPU); this env owns it from now on.
         settings: :class:`GoalEnvSettings` (None: the defaults).
-        free_prior: a module ``belief [B, H, W]`` (and ``is_init [B, 1]``, True for rows just
-            reset) -> ``free_prior [B, H, W]`` float32 probability of free, run once per
-            decision, whose prior the ``gain_m2`` feature counts over unknown cells (e.g.
-            :class:`~explore.prediction.free_prior.FreePriorModule`); None: each unknown cell
-            counts 1.
+        free_prior: a module ``belief [B, H, W]`` (and ``is_init [B, 1]``, True for the rows
+            that list candidates now: just reset, or deciding) -> ``free_prior [B, H, W]``
+            float32 probability of free, run once per step of this env, whose prior the
+            ``gain_m2`` feature counts over unknown cells (e.g.
+            :class:`~explore.prediction.free_prior.FreePriorModule`, which predicts the rows
+            flagged); None: each unknown cell counts 1.
         map_image: a transform that adds an image of the map to every output, from its
             ``belief`` and ``pose`` (e.g. :class:`~explore.transforms.GlobalMapTransform`,
             as :func:`~explore.agents.goal_qnet.context_transform` makes it), with its spec;
@@ -177,7 +178,7 @@ class GoalExplorerEnv(EnvBase):
         self._latest = self.base.reset(request)
         self.driver.reset(rows)
         self._episode_steps[rows] = 0
-        self._list_candidates(rows, is_init=rows)
+        self._list_candidates(rows)
         return self._outputs(None, torch.zeros(num, dtype=torch.int64))
 
     # ------------------------------------------------------------------- step
@@ -202,17 +203,17 @@ class GoalExplorerEnv(EnvBase):
             self._episode_steps[rows] += 1
         self._latest = latest
         moved = decision_steps > 0  # the others' maps and poses did not change
-        self._list_candidates(moved, is_init=torch.zeros_like(moved))
+        self._list_candidates(moved)
         return self._outputs(reward.to(torch.float32), decision_steps)
 
-    def _list_candidates(self, rows: torch.Tensor, is_init: torch.Tensor) -> None:
+    def _list_candidates(self, rows: torch.Tensor) -> None:
         """New candidates of the rows flagged by ``rows`` ``[B]`` bool, from the latest belief
-        (and the prior's, told which rows were just reset by ``is_init`` ``[B]`` bool)."""
+        (and the prior's, told by ``is_init`` that those rows list now)."""
         latest = self._latest
         prior = None
         if self.free_prior is not None:
             num = self.batch_size[0]
-            inputs = {BELIEF_KEY: latest[BELIEF_KEY], IS_INIT_KEY: is_init[:, None]}
+            inputs = {BELIEF_KEY: latest[BELIEF_KEY], IS_INIT_KEY: rows[:, None]}
             prior = self.free_prior(TensorDict(inputs, batch_size=[num])).get(FREE_PRIOR_KEY)
         index = rows.nonzero().reshape(-1)
         features, mask = self.driver.candidates(

@@ -5,7 +5,8 @@ gain term reads it (``reads_free_prior``: the ``predicted_*`` planners of
 :class:`FreePriorModule` writes ``free_prior [B, H, W] float32``
 (:func:`~explore.prediction.predict.predict_free`: known cells 1 or 0, unknown ones the
 network's prediction). The network runs for a row at its first step and then every
-``every_k_steps`` steps; in between, the row keeps its last prediction for the cells still
+``every_k_steps`` steps (or, with ``every_k_steps=None``, only when the row is flagged); in
+between, the row keeps its last prediction for the cells still
 unknown and takes the belief's value for the cells seen since (the gain term only counts
 unknown cells, so a stale prediction only ages where the map has not been seen yet).
 
@@ -31,7 +32,8 @@ class FreePriorModule(TensorDictModuleBase):
 
     Args:
         predictor: the map predictor (a copy with its BatchNorms folded is used).
-        every_k_steps: steps between two predictions of a row (1: every step).
+        every_k_steps: steps between two predictions of a row (1: every step; None: only the
+            rows flagged).
 
     Rows flagged by :meth:`reset` or by an ``is_init [B, 1]`` entry are predicted at their next
     step, as is every row when the batch or map shape changes.
@@ -50,15 +52,16 @@ class FreePriorModule(TensorDictModuleBase):
         (torch.Size([2, 64, 64]), 1.0)
     """
 
-    def __init__(self, predictor: MapPredictor, every_k_steps: int = 10) -> None:
+    def __init__(self, predictor: MapPredictor, every_k_steps: int | None = 10) -> None:
         super().__init__()
-        if every_k_steps < 1:
+        if every_k_steps is not None and every_k_steps < 1:
             raise ValueError(f"every_k_steps must be >= 1, got {every_k_steps}")
         self.in_keys = [BELIEF_KEY]
         self.out_keys = [FREE_PRIOR_KEY]
         self.predictor = fold_batch_norm(predictor)  # the same predictions, sooner
         self.predictor.requires_grad_(False)
         self.every_k_steps = every_k_steps
+        self._due_age = every_k_steps or torch.iinfo(torch.int64).max  # age that predicts
         self._prior: torch.Tensor | None = None  # [B, H, W] float32, the last prediction
         self._age: torch.Tensor | None = None  # [B] int64 steps since the row's prediction
 
@@ -68,18 +71,18 @@ class FreePriorModule(TensorDictModuleBase):
         if self._age is None:
             return
         if mask is None:
-            self._age[:] = self.every_k_steps
+            self._age[:] = self._due_age
         else:
-            self._age[mask.reshape(-1).to(self._age.device)] = self.every_k_steps
+            self._age[mask.reshape(-1).to(self._age.device)] = self._due_age
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
         belief = tensordict.get(BELIEF_KEY)
         if self._prior is None or self._prior.shape != belief.shape:
             self._prior = torch.zeros(belief.shape, dtype=torch.float32, device=belief.device)
-            self._age = torch.full((belief.shape[0],), self.every_k_steps, device=belief.device)
+            self._age = torch.full((belief.shape[0],), self._due_age, device=belief.device)
         if IS_INIT_KEY in tensordict.keys():
             self.reset(tensordict.get(IS_INIT_KEY))
-        due = self._age >= self.every_k_steps
+        due = self._age >= self._due_age
         if due.any():
             self._prior[due] = predict_free(self.predictor, belief[due])
             self._age[due] = 0
@@ -131,10 +134,11 @@ def decision_free_prior(
     settings: object, predictor: MapPredictor | None = None
 ) -> FreePriorModule | None:
     """The prior of a goal driver whose ``settings`` read it (``reads_free_prior``): a
-    :class:`FreePriorModule` of ``predictor`` (None: the shipped one) that predicts every row at
-    every call, which the goal env and :class:`~explore.agents.goal_policy.GoalPolicy` make
-    once per decision; None for settings that do not read it."""
+    :class:`FreePriorModule` of ``predictor`` (None: the shipped one) that predicts only the
+    rows flagged by ``is_init``, which the goal env and
+    :class:`~explore.agents.goal_policy.GoalPolicy` flag when the rows decide; None for settings
+    that do not read it."""
     if not getattr(settings, "reads_free_prior", False):
         return None
     predictor = load_predictor(SHIPPED_WEIGHTS) if predictor is None else predictor
-    return FreePriorModule(predictor, every_k_steps=1)
+    return FreePriorModule(predictor, every_k_steps=None)

@@ -12,7 +12,8 @@ greedy, the full step budget), the fraction of steps whose ``action`` equals
 ``planner_action`` over each phase.
 
 For a goal policy (``dqn_goal_houseexpo``) it counts the decisions that choose another
-frontier cluster than ``nearest_frontier``'s (candidate 0), by phase of the episode.
+frontier cluster than candidate 0, by phase of the episode: ``nearest_frontier``'s cluster, or
+``predicted_nearest_frontier``'s for a policy that reads the map predictor.
 
 With ``--bonus``, the policy acts through :class:`HintBonus` for each bonus in turn, and each
 one's AUC is compared map by map with following the hint (the planner itself, on the same
