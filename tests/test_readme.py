@@ -164,4 +164,4 @@ def test_the_readme_names_settings_in_its_prose():
 
 @pytest.mark.parametrize("override", inline_overrides())
 def test_every_setting_the_readme_names_exists(override):
-    assert composes("train", override) or composes("eval", override)
+    assert any(composes(name, override) for name in ("train", "eval", "train_goal"))
