@@ -148,6 +148,12 @@ def test_a_file_that_is_not_a_goal_policy_or_does_not_fit_is_refused(tmp_path):
     save_goal_policy(path, GoalQNetwork(len(FEATURES) - 1), {"goal": {}}, {})
     with pytest.raises(ValueError, match="goal features"):
         load_goal_policy(path, PARAMS)
+    save_goal_policy(path, GoalQNetwork(len(FEATURES)), {"goal": {}}, {})
+    saved = torch.load(path)
+    saved["model"] = {"hidden": 128, "context_channels": 0}  # an older version's settings
+    torch.save(saved, path)
+    with pytest.raises(ValueError, match="network settings"):
+        load_goal_policy(path, PARAMS)
 
 
 def test_a_network_that_reads_the_map_image_scores_by_it_and_refuses_to_go_without():

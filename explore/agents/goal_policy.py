@@ -90,10 +90,10 @@ class GoalPolicy(TensorDictModuleBase):
             None: the chooser reads none.
         free_prior: a module ``belief``, ``is_init [B, 1]`` (True for the rows deciding) ->
             ``free_prior [B, H, W]`` float32 run at each decision, whose probability of free
-            the driver counts (``gain_m2``, and the
-            clusters left out under ``min_expected_gain_m2``), as
-            :class:`~explore.envs.goal_env.GoalExplorerEnv` does with the same module
-            (:func:`~explore.prediction.free_prior.decision_free_prior`); None: none.
+            the driver counts (``gain_m2``, and the clusters left out under
+            ``min_expected_gain_m2``), as :class:`~explore.envs.goal_env.GoalExplorerEnv` does
+            with the same module (:func:`~explore.prediction.free_prior.decision_free_prior`);
+            None: none.
     """
 
     def __init__(
