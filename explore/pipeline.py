@@ -125,10 +125,16 @@ def make_maps(cfg: DictConfig, which: str = "train") -> MapSet:
     """
     if which == "eval":
         return load_maps(cfg, cfg.eval_num_maps, cfg.eval_map_seed, id_file=cfg.eval_id_file)
-    held_out = ()  # the periodic evaluation's maps are never trained on
-    if cfg.source != "procedural" and cfg.eval_id_file:
-        held_out = set(read_ids(cfg.eval_id_file))
+    held_out = held_out_ids(cfg)
     return load_maps(cfg, cfg.num_maps, cfg.map_seed, id_file=cfg.id_file, exclude_ids=held_out)
+
+
+def held_out_ids(cfg: DictConfig) -> set[str]:
+    """The HouseExpo ids that training on ``env`` never reads: those of its ``eval_id_file``
+    (its periodic evaluation's and checkpoint choice's; none for procedural maps)."""
+    if cfg.source == "procedural" or not cfg.eval_id_file:
+        return set()
+    return set(read_ids(cfg.eval_id_file))
 
 
 def env_parts(params: SimParams) -> EnvParts:

@@ -6,9 +6,9 @@ gain term reads it (``reads_free_prior``: the ``predicted_*`` planners of
 (:func:`~explore.prediction.predict.predict_free`: known cells 1 or 0, unknown ones the
 network's prediction). The network runs for a row at its first step and then every
 ``every_k_steps`` steps (or, with ``every_k_steps=None``, only when the row is flagged); in
-between, the row keeps its last prediction for the cells still
-unknown and takes the belief's value for the cells seen since (the gain term only counts
-unknown cells, so a stale prediction only ages where the map has not been seen yet).
+between, the row keeps its last prediction for the cells still unknown and takes the belief's
+value for the cells seen since (the gain term only counts unknown cells, so a stale prediction
+only ages where the map has not been seen yet).
 
 :class:`WithFreePrior` is a planner with its prior in front: one policy for
 :func:`~explore.evaluation.protocol.run_episodes` (``reset`` reaches both);
@@ -21,6 +21,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 
+from explore.baselines.motion_planners import GainPriorSettings
 from explore.contract import BELIEF_KEY, FREE_PRIOR_KEY, IS_INIT_KEY
 from explore.prediction.model import MapPredictor, fold_batch_norm, load_predictor
 from explore.prediction.predict import overlay_known, predict_free
@@ -131,14 +132,14 @@ def with_predicted_prior(
 
 
 def decision_free_prior(
-    settings: object, predictor: MapPredictor | None = None
+    settings: GainPriorSettings, predictor: MapPredictor | None = None
 ) -> FreePriorModule | None:
     """The prior of a goal driver whose ``settings`` read it (``reads_free_prior``): a
     :class:`FreePriorModule` of ``predictor`` (None: the shipped one) that predicts only the
     rows flagged by ``is_init``, which the goal env and
     :class:`~explore.agents.goal_policy.GoalPolicy` flag when the rows decide; None for settings
     that do not read it."""
-    if not getattr(settings, "reads_free_prior", False):
+    if not settings.reads_free_prior:
         return None
     predictor = load_predictor(SHIPPED_WEIGHTS) if predictor is None else predictor
     return FreePriorModule(predictor, every_k_steps=None)

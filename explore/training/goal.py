@@ -54,7 +54,7 @@ from explore.contract import (
 from explore.envs import GoalEnvSettings, GoalExplorerEnv, GridExplorerEnv
 from explore.envs.goal_env import TRANSITION_KEYS
 from explore.maps.houseexpo import read_ids
-from explore.pipeline import make_maps, sim_params
+from explore.pipeline import held_out_ids, make_maps, sim_params
 from explore.prediction.free_prior import decision_free_prior
 from explore.threads import use_threads
 from explore.training.goal_demos import load_demos
@@ -158,11 +158,9 @@ def lookahead_demos(cfg: DictConfig) -> TensorDictPrioritizedReplayBuffer | None
     ``demo_source=lookahead``). Refuses a file made on held-out or test-split houses."""
     if cfg.demo_source != "lookahead":
         return None
-    held_out: set[str] = set()
+    held_out = held_out_ids(cfg.env)
     if cfg.env.source != "procedural":
-        held_out = set(read_ids(TEST_SPLIT))
-        if cfg.env.eval_id_file:
-            held_out |= set(read_ids(cfg.env.eval_id_file))
+        held_out |= set(read_ids(TEST_SPLIT))
     settings = GoalDriverSettings(**OmegaConf.to_container(cfg.goal))
     demos, _ = load_demos(cfg.demo_file, settings, held_out)
     demos = demos.select(*TRANSITION_KEYS, ORACLE_GOAL_KEY)

@@ -39,6 +39,7 @@ from explore.evaluation.protocol import run_episodes
 from explore.evaluation.runner import CONFIGS
 from explore.maps import MapSet
 from explore.pipeline import eval_env_config, make_maps, sim_params
+from explore.prediction.free_prior import decision_free_prior
 from explore.sim.params import SimParams
 from explore.threads import use_threads
 from explore.training.goal_oracle import ORACLE_GOAL_KEY
@@ -80,7 +81,7 @@ class ScriptedChooser(TensorDictModuleBase):
 def scripted_aucs(scripts, maps, params, map_index, start_seed, steps, settings):
     """One episode per script on the maps ``map_index [R]``: ``(auc [R], chooser)``."""
     chooser = ScriptedChooser(scripts)
-    policy = GoalPolicy(chooser, params, settings)
+    policy = GoalPolicy(chooser, params, settings, free_prior=decision_free_prior(settings))
     env = GridExplorerEnv(maps, batch_size=len(scripts), params=params, seed=0)
     curves = run_episodes(policy, env, map_index, start_seed, steps)
     return coverage_auc(curves.coverage), chooser
@@ -162,7 +163,7 @@ def record_demos(
     ``map`` ``[N]`` int64 and ``("next", "done")`` closing each episode)."""
     num = len(maps)
     base = GridExplorerEnv(maps, batch_size=num, params=params, seed=0)
-    env = GoalExplorerEnv(base, settings)
+    env = GoalExplorerEnv(base, settings, free_prior=decision_free_prior(settings))
     env.request_starts(torch.arange(num), torch.full((num,), start_seed))
     chooser = ScriptedChooser(choices)
     td = env.reset()
